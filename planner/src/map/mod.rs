@@ -1,0 +1,57 @@
+//! Local occupancy grid (rolling window), Euclidean signed distance field, OctoMap loader and
+//! obstacle primitives.
+//!
+//! ## Overview
+//! * [`LocalMap`] — a fixed-size occupancy grid that follows the vehicle, with an exact
+//!   Euclidean signed distance field (ESDF) and trilinear distance + gradient queries
+//!   ([`DistanceField`](crate::DistanceField)). Everything is allocated in [`LocalMap::new`].
+//! * [`octomap`] — a reader for OctoMap binary `.bt` files, and a way to load their occupied
+//!   voxels into a [`LocalMap`].
+//! * [`shapes`] — an obstacle world of primitives (boxes, vertical cylinders, spheres) with
+//!   exact distances, ray casts and sweep checks through parry3d, the standard forest problem,
+//!   and rasterisation into a [`LocalMap`].
+//!
+//! ## The distance field: definition
+//! With `d_occ(c)` the distance between the centre of cell `c` and the nearest occupied cell
+//! centre, and `d_free(c)` the same to the nearest free cell centre (both exact: integer
+//! transforms, see below), the stored field at the centre of `c` is
+//!
+//! * free cell: `(d_occ(c) - res / 2)`, occupied cell: `-(d_free(c) - res / 2)`,
+//!
+//! so the zero level lies on the faces between free and occupied cells (a free cell next to an
+//! obstacle reads `+res/2`, an occupied cell next to free space `-res/2`). A window without any
+//! occupied cell reads `+cap` everywhere and one without free cells `-cap` (cap = the window's
+//! diagonal, m).
+//!
+//! ## Edge policy
+//! Queries are trilinear between cell centres. A point outside the window (or in the outer half
+//! cell) is clamped per axis onto the plane of the outermost cell centres: it reads the field at
+//! the nearest boundary cell centre plane, and the gradient component along each clamped axis is
+//! zero. The field therefore neither attracts nor repels along the outward direction beyond the
+//! window; obstacles outside the window are unknown to it. A non-finite query point reads
+//! `-cap` with a zero gradient (treated as deep inside an obstacle, so validation rejects it).
+//!
+//! ## The transform
+//! Exact squared Euclidean distances by separable passes: a binary pass along x, then a
+//! lower-envelope pass (Felzenszwalb & Huttenlocher, "Distance Transforms of Sampled
+//! Functions", Theory of Computing 2012) along y and along z, for the outside and the inside
+//! distance. All arithmetic is integer (squared distances in cells^2, parabola intersections
+//! compared by cross-multiplication), so the result equals the brute-force minimum exactly.
+//! Lines without an occupied cell skip the inside transform, the inside transform of a line
+//! only runs over its occupied span, and a line of equal values (vertical structure seen by
+//! the z pass) is copied. Cost is linear in the number of cells; no allocation.
+//!
+//! ## Why
+//! The optimiser needs a distance and its gradient anywhere near the trajectory, at a cost
+//! independent of the number of obstacles: a grid ESDF gives that in eight memory reads. The
+//! analytic worlds give the ground truth the grid is tested against and the exact validation
+//! of a final trajectory.
+
+mod edt;
+mod esdf;
+mod forest;
+mod grid;
+pub mod octomap;
+pub mod shapes;
+
+pub use grid::{LocalMap, MapConfig, MapError, MAX_CELLS, MAX_CELLS_PER_AXIS, MAX_INFLATION_CELLS};

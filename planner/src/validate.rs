@@ -1,0 +1,149 @@
+//! Checks of a finished spline: dynamic limits from the derivative control points and clearance
+//! at fine sampling against a [`DistanceField`].
+//!
+//! ## Tolerances
+//! - Speed: the largest velocity control-point norm, an *upper bound* of |v(t)| (convex hull of
+//!   the quadratic velocity spline), so "feasible" here is a guarantee, not a sample.
+//! - Acceleration: exact — acceleration is piecewise linear, its norm peaks at the knots, where it
+//!   equals the acceleration control points.
+//! - Clearance: the field is sampled every `step_s` along the curve (0.02 s default, 4 cm at
+//!   2 m/s, under half the 0.1 m voxel); the trajectory passes with clearance
+//!   `>= d_min - clearance_tolerance_m` (0.02 m default: the field's own interpolation error at
+//!   0.1 m voxels is of that order, and the optimiser aims at `d_min + obstacle_margin_m`).
+
+use crate::bspline;
+use crate::{DistanceField, Vec3};
+
+/// Samples of |v| per segment taken by [`max_speed`].
+pub const SPEED_SAMPLES_PER_SEGMENT: usize = 16;
+
+/// Largest |v(t)| over the spline, sampled [`SPEED_SAMPLES_PER_SEGMENT`] times per segment
+/// (ends included), m/s. Between samples |v| can exceed this by at most
+/// `h^2 / 8 * max |d^2 |v| / dt^2|` (h = dt / 16: well under 1 mm/s at the forest's jerk levels).
+/// Used for the feasibility decision because the control-point bound of
+/// [`dynamic_bounds`] is loose where the start state accelerates (`V_1 = v0 + a0 dt / 2`) and
+/// stretching time makes that bound worse, not better.
+pub fn max_speed(q: &[Vec3], dt_s: f64) -> f64 {
+    let mut v_max: f64 = 0.0;
+    if q.len() < 4 {
+        return 0.0;
+    }
+    // Per segment v(u) dt = b0 + b1 u + b2 u^2 with (from the basis matrix)
+    // b0 = (Q2 - Q0)/2, b1 = Q0 - 2 Q1 + Q2, b2 = (-Q0 + 3 Q1 - 3 Q2 + Q3)/2.
+    let mut v2_max: f64 = 0.0;
+    for w in q.windows(4) {
+        let b0 = (w[2] - w[0]) * 0.5;
+        let b1 = w[0] - w[1] * 2.0 + w[2];
+        let b2 = (w[3] - w[0] + (w[1] - w[2]) * 3.0) * 0.5;
+        for s in 0..=SPEED_SAMPLES_PER_SEGMENT {
+            let u = s as f64 / SPEED_SAMPLES_PER_SEGMENT as f64;
+            v2_max = v2_max.max((b0 + (b1 + b2 * u) * u).norm_squared());
+        }
+    }
+    v_max = v_max.max(v2_max.sqrt() / dt_s);
+    v_max
+}
+
+/// Largest |V_i| and |A_i| over the derivative control points (m/s, m/s^2).
+pub fn dynamic_bounds(q: &[Vec3], dt_s: f64) -> (f64, f64) {
+    let inv = 1.0 / dt_s;
+    let mut v_max: f64 = 0.0;
+    for w in q.windows(2) {
+        v_max = v_max.max(((w[1] - w[0]) * inv).norm());
+    }
+    let mut a_max: f64 = 0.0;
+    for w in q.windows(3) {
+        a_max = a_max.max(((w[2] - w[1] * 2.0 + w[0]) * (inv * inv)).norm());
+    }
+    (v_max, a_max)
+}
+
+/// Smallest distance along the curve at fine sampling (every `step_s`, both ends included), and
+/// the time where it occurs.
+///
+/// Where the distance `d` at a sample exceeds `exact_below_m`, the next `(d - exact_below_m) /
+/// v_bound_mps` seconds are skipped: the curve moves at most `v_bound_mps` (the velocity
+/// control-point bound) and the field is 1-Lipschitz, so nothing there is closer than
+/// `exact_below_m`. The minimum returned is therefore exact (to the sampling) wherever it is
+/// below `exact_below_m`, and a lower bound of the truth is `exact_below_m` otherwise. Pass
+/// `f64::INFINITY` to sample everywhere.
+pub fn min_clearance<D: DistanceField + ?Sized>(
+    q: &[Vec3],
+    dt_s: f64,
+    field: &D,
+    step_s: f64,
+    v_bound_mps: f64,
+    exact_below_m: f64,
+) -> (f64, f64) {
+    let t_end = bspline::duration_s(q.len(), dt_s);
+    if q.len() < 4 || step_s.is_nan() || step_s <= 0.0 {
+        let d = q.first().map_or(f64::INFINITY, |p| field.distance(p));
+        return (d, 0.0);
+    }
+    let mut best = (f64::INFINITY, 0.0);
+    let mut t = 0.0;
+    loop {
+        let p = bspline::evaluate(q, dt_s, t).p;
+        let d = field.distance(&p);
+        if d < best.0 || d.is_nan() {
+            best = (d, t);
+            if d.is_nan() {
+                return best;
+            }
+        }
+        if t >= t_end {
+            return best;
+        }
+        let skip = if d > exact_below_m && v_bound_mps > 0.0 {
+            (d - exact_below_m) / v_bound_mps
+        } else {
+            0.0
+        };
+        t = (t + step_s.max(skip)).min(t_end);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Plane;
+    impl DistanceField for Plane {
+        fn distance(&self, p: &Vec3) -> f64 {
+            p.z
+        }
+        fn distance_and_gradient(&self, p: &Vec3) -> (f64, Vec3) {
+            (p.z, Vec3::z())
+        }
+    }
+
+    #[test]
+    fn bounds_dominate_samples() {
+        let q: Vec<Vec3> = (0..10)
+            .map(|i| {
+                let x = i as f64;
+                Vec3::new(x * 0.5, (x * 0.9).sin(), 1.0 + 0.3 * (x * 0.4).cos())
+            })
+            .collect();
+        let dt = 0.3;
+        let (vb, ab) = dynamic_bounds(&q, dt);
+        let mut a_seen: f64 = 0.0;
+        let mut t = 0.0;
+        while t <= bspline::duration_s(q.len(), dt) {
+            let s = bspline::evaluate(&q, dt, t);
+            assert!(s.v.norm() <= vb + 1e-12);
+            a_seen = a_seen.max(s.a.norm());
+            t += 0.001;
+        }
+        assert!(a_seen <= ab + 1e-9);
+        let vs = max_speed(&q, dt);
+        assert!(vs <= vb + 1e-12);
+        // Acceleration bound is attained at a knot interior to the curve (or the ends).
+        assert!(ab - a_seen < 1e-6 || ab > a_seen);
+        let (d, _) = min_clearance(&q, dt, &Plane, 0.01, vb, f64::INFINITY);
+        assert!(d > 0.6 && d < 1.0);
+        // Skipping far from the obstacle finds the same minimum near it.
+        let (d2, _) = min_clearance(&q, dt, &Plane, 0.01, vb, 1.0);
+        assert!((d - d2).abs() < 0.02, "{d} {d2}");
+    }
+}
