@@ -1,0 +1,35 @@
+//! Wake-up lateness of the 100 Hz planner loop (p50/p99/p99.9) and replan latency, idle and with
+//! a CPU-saturating thread on the other core standing in for inference (hdrhistogram).
+//!
+//! `cargo bench -p realtime --bench loop_lateness` (LOOP_BENCH_S = measured seconds per case,
+//! default 20). Targets: p99.9 lateness <= 200 us; replan latency change <= 10 % under load.
+
+fn main() {
+    let secs: f64 = std::env::var("LOOP_BENCH_S")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20.0);
+    let idle = realtime::executive::bench::bench_loop(secs, false);
+    println!("{}", idle.table());
+    let load = realtime::executive::bench::bench_loop(secs, true);
+    println!("{}", load.table());
+    for w in idle.warnings.iter().chain(&load.warnings) {
+        println!("warning: {w}");
+    }
+    let change = |a: f64, b: f64| {
+        if a > 0.0 {
+            100.0 * (b - a) / a
+        } else {
+            f64::NAN
+        }
+    };
+    println!(
+        "replan latency change under load: p50 {:+.1} %, p99 {:+.1} %",
+        change(idle.replan.median_us, load.replan.median_us),
+        change(idle.replan.p99_us, load.replan.p99_us)
+    );
+    println!(
+        "p99.9 lateness: idle {:.1} us, load {:.1} us (target <= 200 us)",
+        idle.lateness.p999_us, load.lateness.p999_us
+    );
+}

@@ -1,0 +1,254 @@
+//! Mapping: point cloud -> occupancy -> ESDF into a rolling [`LocalMap`], handed to the planner
+//! loop through a lock-free triple buffer.
+//!
+//! ## Why a triple buffer
+//! The ESDF update takes milliseconds on the (normal-priority) mapping thread; the planner loop
+//! must never wait for it. The writer ([`MapBuilder`]) accumulates clouds in its own master map,
+//! copies it into its write buffer and publishes with one atomic swap; the reader ([`MapView`])
+//! takes the newest published buffer with one atomic swap at a replan and then owns it
+//! exclusively while it plans. Neither side ever waits, and no buffer is freed on the loop.
+//!
+//! The copy of the master into the write buffer allocates (a `LocalMap` clone): that happens on
+//! the mapping thread only. The loop side allocates nothing.
+
+use planner::map::{LocalMap, MapConfig, MapError};
+use planner::Vec3;
+use std::cell::UnsafeCell;
+// Under `--cfg loom` the index word is a loom atomic so that realtime/tests/loom_mapping.rs can
+// model-check the hand-over (scripts/loom); the normal build is unchanged.
+#[cfg(loom)]
+use loom::sync::atomic::{AtomicU8, Ordering};
+#[cfg(not(loom))]
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::Arc;
+
+const DIRTY: u8 = 0b100;
+const INDEX: u8 = 0b011;
+
+struct Shared<T> {
+    bufs: [UnsafeCell<T>; 3],
+    /// Index of the middle buffer, with `DIRTY` set when it holds a publication the reader has
+    /// not taken.
+    middle: AtomicU8,
+}
+
+// SAFETY: each of the three buffers is owned by exactly one of {writer, middle, reader} at any
+// time; ownership changes only through the atomic swap of `middle` (AcqRel), which orders the
+// previous owner's accesses before the next owner's. `T: Send` is needed to move values between
+// threads this way; no `&T` is ever shared between the two sides.
+unsafe impl<T: Send> Sync for Shared<T> {}
+
+/// The writing half of a triple buffer.
+pub struct TripleWriter<T> {
+    shared: Arc<Shared<T>>,
+    w: u8,
+}
+
+/// The reading half of a triple buffer.
+pub struct TripleReader<T> {
+    shared: Arc<Shared<T>>,
+    r: u8,
+}
+
+/// A triple buffer of three values (start-up only: they are moved in here).
+pub fn triple_buffer<T: Send>(a: T, b: T, c: T) -> (TripleWriter<T>, TripleReader<T>) {
+    let shared = Arc::new(Shared {
+        bufs: [UnsafeCell::new(a), UnsafeCell::new(b), UnsafeCell::new(c)],
+        middle: AtomicU8::new(1),
+    });
+    (
+        TripleWriter {
+            shared: shared.clone(),
+            w: 0,
+        },
+        TripleReader { shared, r: 2 },
+    )
+}
+
+impl<T: Send> TripleWriter<T> {
+    /// The buffer the writer owns.
+    pub fn write(&mut self) -> &mut T {
+        // SAFETY: buffer `w` is owned by this writer (see `Shared`); `&mut self` makes this the
+        // only reference to it.
+        unsafe { &mut *self.shared.bufs[usize::from(self.w)].get() }
+    }
+
+    /// Publishes the write buffer (it becomes the newest value) and takes the middle buffer as
+    /// the next write buffer. Wait-free.
+    pub fn publish(&mut self) {
+        let old = self.shared.middle.swap(self.w | DIRTY, Ordering::AcqRel);
+        self.w = old & INDEX;
+    }
+}
+
+impl<T: Send> TripleReader<T> {
+    /// Takes the newest publication, if there is one the reader has not taken. Wait-free.
+    pub fn update(&mut self) -> bool {
+        if self.shared.middle.load(Ordering::Acquire) & DIRTY == 0 {
+            return false;
+        }
+        let old = self.shared.middle.swap(self.r, Ordering::AcqRel);
+        self.r = old & INDEX;
+        true
+    }
+
+    /// The buffer the reader owns (the newest it took).
+    pub fn read(&self) -> &T {
+        // SAFETY: buffer `r` is owned by this reader; the writer never touches it until the
+        // reader hands it back through `update`, which needs `&mut self`.
+        unsafe { &*self.shared.bufs[usize::from(self.r)].get() }
+    }
+}
+
+/// Counters of the mapping side.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MappingStats {
+    /// Clouds integrated.
+    pub clouds: u64,
+    /// Points that fell inside the window.
+    pub points_inside: u64,
+    /// Clouds refused (non-finite sensor origin).
+    pub refused: u64,
+}
+
+/// The writer: accumulates point clouds and publishes ESDF-updated maps.
+pub struct MapBuilder {
+    master: LocalMap,
+    writer: TripleWriter<LocalMap>,
+    stats: MappingStats,
+}
+
+/// The reader (planner loop side): the newest published map.
+pub struct MapView {
+    reader: TripleReader<LocalMap>,
+    maps_taken: u64,
+}
+
+/// A map channel: builder and view over four [`LocalMap`]s of `cfg` (allocated here).
+///
+/// # Errors
+/// The map configuration is refused ([`MapError`]).
+pub fn map_channel(cfg: MapConfig) -> Result<(MapBuilder, MapView), MapError> {
+    let master = LocalMap::new(cfg)?;
+    let (writer, reader) = triple_buffer(master.clone(), master.clone(), master.clone());
+    Ok((
+        MapBuilder {
+            master,
+            writer,
+            stats: MappingStats::default(),
+        },
+        MapView {
+            reader,
+            maps_taken: 0,
+        },
+    ))
+}
+
+impl MapBuilder {
+    /// Integrates one cloud seen from `sensor_origin_enu_m`: recentre the window on the
+    /// sensor, insert the points, update the ESDF, publish. Returns the points inside the
+    /// window; a non-finite origin refuses the cloud (counted) and returns 0.
+    pub fn push_point_cloud(&mut self, points_enu_m: &[Vec3], sensor_origin_enu_m: &Vec3) -> usize {
+        if !sensor_origin_enu_m.iter().all(|x| x.is_finite()) {
+            self.stats.refused += 1;
+            return 0;
+        }
+        self.master.recenter(sensor_origin_enu_m);
+        let inside = self.master.insert_points(points_enu_m);
+        self.master.update_esdf();
+        *self.writer.write() = self.master.clone();
+        self.writer.publish();
+        self.stats.clouds += 1;
+        self.stats.points_inside += inside as u64;
+        inside
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> MappingStats {
+        self.stats
+    }
+}
+
+impl MapView {
+    /// Takes the newest published map, if any (call once per replan). Wait-free, no allocation.
+    pub fn refresh(&mut self) -> bool {
+        let took = self.reader.update();
+        if took {
+            self.maps_taken += 1;
+        }
+        took
+    }
+
+    /// The map in hand (an empty window at the origin before the first publication).
+    pub fn map(&self) -> &LocalMap {
+        self.reader.read()
+    }
+
+    /// How many publications the loop has taken.
+    pub fn maps_taken(&self) -> u64 {
+        self.maps_taken
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use planner::DistanceField;
+
+    #[test]
+    fn triple_buffer_hands_over_the_newest_and_never_shares_a_buffer() {
+        let (mut w, mut r) = triple_buffer(0u32, 0, 0);
+        assert!(!r.update());
+        *w.write() = 1;
+        w.publish();
+        *w.write() = 2;
+        w.publish();
+        assert!(r.update());
+        assert_eq!(*r.read(), 2, "newest wins");
+        assert!(!r.update());
+        *w.write() = 3;
+        assert_eq!(*r.read(), 2, "unpublished writes are invisible");
+        w.publish();
+        assert!(r.update());
+        assert_eq!(*r.read(), 3);
+    }
+
+    #[test]
+    fn triple_buffer_across_threads_is_monotonic() {
+        let (mut w, mut r) = triple_buffer([0u64; 64], [0; 64], [0; 64]);
+        let t = std::thread::spawn(move || {
+            for i in 1..=20_000u64 {
+                *w.write() = [i; 64];
+                w.publish();
+            }
+        });
+        let mut last = 0;
+        while last < 20_000 {
+            if r.update() {
+                let v = *r.read();
+                assert!(v.iter().all(|&x| x == v[0]), "torn buffer");
+                assert!(v[0] > last, "went backwards: {} after {last}", v[0]);
+                last = v[0];
+            }
+        }
+        t.join().expect("writer");
+    }
+
+    #[test]
+    fn a_pushed_cloud_reaches_the_view() {
+        let cfg = MapConfig {
+            size_m: Vec3::new(4.0, 4.0, 2.0),
+            resolution_m: 0.1,
+            inflation_m: 0.0,
+        };
+        let (mut b, mut v) = map_channel(cfg).expect("map");
+        let origin = Vec3::new(10.0, 0.0, 1.0);
+        let n = b.push_point_cloud(&[Vec3::new(11.0, 0.0, 1.0)], &origin);
+        assert_eq!(n, 1);
+        assert!(v.refresh());
+        let d = v.map().distance(&Vec3::new(11.5, 0.0, 1.0));
+        assert!((d - 0.5).abs() < 0.15, "{d}");
+        assert_eq!(b.push_point_cloud(&[], &Vec3::new(f64::NAN, 0.0, 0.0)), 0);
+        assert_eq!(b.stats().refused, 1);
+    }
+}

@@ -1,0 +1,151 @@
+//! `fly::run` — the threaded driver on the monotonic clock — flies a short mission against the
+//! kinematic PX4 stand-in running on its own thread at 100 Hz, with a recorded reference, the
+//! ULog flight log and the control socket.
+
+mod stack_support;
+
+use firmware_io::Vec3;
+use realtime::fly::{self, FlyOptions, RecordedReferences};
+use realtime::mission::{MissionParams, Phase};
+use realtime::stats::Stage;
+use stack_support::{sim_config, FakePx4};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[test]
+fn fly_takes_off_follows_and_lands_on_threads() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut cfg = sim_config();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .expect("probe")
+        .local_addr()
+        .expect("addr")
+        .port();
+    cfg.link.url = format!("udpin:127.0.0.1:{port}");
+    cfg.log.dir = dir.path().join("logs");
+    cfg.control.socket_path = dir.path().join("ctl.sock");
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let px4 = std::thread::spawn(move || {
+        let mut px4 = FakePx4::new(
+            format!("127.0.0.1:{port}").parse().expect("addr"),
+            Vec3::zeros(),
+        );
+        let t0 = std::time::Instant::now();
+        let mut k = 0u32;
+        while !s2.load(Ordering::Acquire) {
+            k += 1;
+            px4.step(0.01);
+            let next = t0 + std::time::Duration::from_millis(10 * u64::from(k));
+            if let Some(d) = next.checked_duration_since(std::time::Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+        (px4.p_enu_m, px4.armed, px4.setpoints_rx)
+    });
+    let reference: Vec<Vec3> = (0..=6)
+        .map(|i| Vec3::new(0.5 * i as f64, 0.0, 1.0))
+        .collect();
+    let opts = FlyOptions {
+        mission: MissionParams {
+            takeoff_altitude_m: 1.0,
+            hover_at_end_s: 0.5,
+            ..MissionParams::default()
+        },
+        references: Some(Box::new(RecordedReferences::new(vec![(0.0, reference)]))),
+        max_duration_s: Some(40.0),
+        ..FlyOptions::default()
+    };
+    let summary = fly::run(&cfg, opts).expect("flight");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    stop.store(true, Ordering::Release);
+    let (p, _armed, rx) = px4.join().expect("px4");
+    let st = &summary.status;
+    assert_eq!(st.phase, Phase::Landed, "{}", summary.report());
+    assert!(st.counters.replans_accepted > 0);
+    assert!(
+        st.setpoints_sent > 100 && rx > 100,
+        "{} sent, {rx} received",
+        st.setpoints_sent
+    );
+    assert!(
+        (p.x - 3.0).abs() < 0.5 && p.z < 0.05,
+        "landed at the reference end: {p:?}"
+    );
+    let lateness = summary.latency.summary(Stage::TickLateness);
+    assert!(
+        lateness.n > 300,
+        "lateness measured every tick: {lateness:?}"
+    );
+    assert!(summary.latency.summary(Stage::Replan).n > 0);
+    let logs: Vec<_> = std::fs::read_dir(dir.path().join("logs"))
+        .expect("log dir")
+        .collect();
+    assert_eq!(logs.len(), 1, "one ULog written");
+}
+
+#[test]
+fn a_hung_planner_loop_stops_the_stream_and_reports_critical() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut cfg = sim_config();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .expect("probe")
+        .local_addr()
+        .expect("addr")
+        .port();
+    cfg.link.url = format!("udpin:127.0.0.1:{port}");
+    cfg.log.dir = dir.path().join("logs");
+    cfg.control.socket_path = dir.path().join("ctl.sock");
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let px4 = std::thread::spawn(move || {
+        let mut px4 = FakePx4::new(
+            format!("127.0.0.1:{port}").parse().expect("addr"),
+            Vec3::zeros(),
+        );
+        let t0 = std::time::Instant::now();
+        let (mut k, mut was_offboard) = (0u32, false);
+        while !s2.load(Ordering::Acquire) {
+            k += 1;
+            px4.step(0.01);
+            was_offboard |= px4.offboard();
+            let next = t0 + std::time::Duration::from_millis(10 * u64::from(k));
+            if let Some(d) = next.checked_duration_since(std::time::Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+        (was_offboard, px4.offboard(), px4.onboard_state)
+    });
+    let reference: Vec<Vec3> = (0..=40)
+        .map(|i| Vec3::new(0.5 * i as f64, 0.0, 1.0))
+        .collect();
+    let opts = FlyOptions {
+        mission: MissionParams {
+            takeoff_altitude_m: 1.0,
+            ..MissionParams::default()
+        },
+        references: Some(Box::new(RecordedReferences::new(vec![(0.0, reference)]))),
+        max_duration_s: Some(9.0),
+        fault_hang_loop_after_s: Some(6.0),
+        write_log: false,
+        control: false,
+        ..FlyOptions::default()
+    };
+    let summary = fly::run(&cfg, opts).expect("flight");
+    stop.store(true, Ordering::Release);
+    let (was_offboard, offboard_at_end, onboard_state) = px4.join().expect("px4");
+    assert!(
+        was_offboard,
+        "the flight reached OFFBOARD: {}",
+        summary.report()
+    );
+    assert!(
+        !offboard_at_end,
+        "PX4 left OFFBOARD once the setpoints stopped (COM_OF_LOSS_T)"
+    );
+    assert_eq!(
+        onboard_state,
+        Some(firmware_io::common::MavState::MAV_STATE_CRITICAL),
+        "the link thread's heartbeat reports the stalled loop"
+    );
+}
