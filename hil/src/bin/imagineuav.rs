@@ -1,0 +1,471 @@
+//! `imagineuav`: the ImagineUAV onboard stack's command line.
+//!
+//! Run `imagineuav --help` for the commands, `imagineuav <command> --help` for each.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "imagineuav",
+    version,
+    about = "ImagineUAV onboard flight stack: fly PX4 in OFFBOARD from imagined reference paths",
+    long_about = "ImagineUAV onboard flight stack.\n\n\
+        An instruction-conditioned world model imagines the next seconds of flight, an action\n\
+        extractor turns the imagined clip into a reference path, and a kinodynamic B-spline\n\
+        planner turns that path into a collision-free, feasible trajectory that PX4 flies in\n\
+        OFFBOARD mode over MAVLink.\n\n\
+        Start here:  imagineuav sim            (a flight of the default scenario, no hardware)\n\
+        Then:        imagineuav sim --suite scenarios --compare\n\
+        On PX4 SITL: imagineuav fly --config configs/px4_sitl.toml\n\
+        On a vehicle: imagineuav bench all     (latency figures of this computer)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+    /// Log filter (tracing syntax), e.g. `info`, `debug`, `realtime=debug`.
+    #[arg(long, global = true, default_value = "warn")]
+    log: String,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Fly scenarios against the built-in simulated PX4 over loopback MAVLink and write a report.
+    ///
+    /// With no arguments it flies the default scenario (scenarios/pass_unseen_sign.toml):
+    /// take-off, follow the imagined path around an obstacle the camera never saw, land.
+    Sim(SimArgs),
+    /// Fly a real PX4 (SITL over UDP, or a flight controller over serial) with a deployment file.
+    Fly {
+        /// Deployment file, e.g. configs/px4_sitl.toml or configs/orin_nx.toml.
+        #[arg(long)]
+        config: PathBuf,
+        /// A scenario file whose imagined polyline is used as the reference (otherwise the
+        /// reference comes from inference or the control socket).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+    },
+    /// Check a deployment file: prints every value with its unit, or the first error.
+    CheckConfig {
+        /// The deployment file.
+        config: PathBuf,
+    },
+    /// Replay a real PX4 ULog: its vehicle_local_position/vehicle_attitude become the state stream
+    /// on a simulated clock; the planner and setpoint generation run against a reference built
+    /// from the flown path ahead. Prints latencies and an output digest (same log -> same digest).
+    Replay {
+        /// The .ulg files.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// Print one JSON object per log instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Write the deterministic output stream (setpoints, outcomes) next to each log name here.
+        #[arg(long)]
+        outputs: Option<PathBuf>,
+    },
+    /// Latency benchmarks of this computer: n, median, p99, p99.9 and unit of each figure.
+    Bench {
+        /// replan | esdf | link | loop | inference | all
+        what: String,
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Samples per figure.
+        #[arg(long, default_value_t = 2000)]
+        n: usize,
+    },
+    /// Send an instruction to a running stack (`fly`) over its control socket.
+    Instruct {
+        /// The instruction, e.g. "fly through the corridor and rise above the shelf".
+        text: String,
+        /// Control socket (default: `[control].socket_path` of configs/px4_sitl.toml).
+        #[arg(long)]
+        socket: Option<PathBuf>,
+    },
+    /// Ask a running stack for its status, or to hold or land.
+    Control {
+        /// status | hold | land
+        request: String,
+        /// Control socket (default: `[control].socket_path` of configs/px4_sitl.toml).
+        #[arg(long)]
+        socket: Option<PathBuf>,
+    },
+    /// The fault-injection flight suite on the simulated PX4: link cut, odometry dropout, pilot
+    /// takeover, inference stall, NaN/garbage polylines, infeasible reference, hung loop, CPU hog,
+    /// telemetry clock jumps. Prints fault, reaction time and outcome; fails if any case fails.
+    Faults {
+        /// Write each case's ULog flight log into this folder (and check it with pyulog).
+        #[arg(long, default_value = "reports/faults")]
+        logs: PathBuf,
+    },
+    /// Compare the simulated PX4 with the real PX4 SITL response data
+    /// (`../shared/data/px4_response`): step delays, rise times, yaw step, take-off, circle lag.
+    Px4Response {
+        /// The px4_response folder.
+        #[arg(long, default_value = "../shared/data/px4_response")]
+        data: PathBuf,
+    },
+}
+
+#[derive(clap::Args)]
+struct SimArgs {
+    /// One scenario file.
+    #[arg(long, conflicts_with = "suite")]
+    scenario: Option<PathBuf>,
+    /// A folder of scenario files (*.toml), flown one after another.
+    #[arg(long, conflicts_with = "uavflow")]
+    suite: Option<PathBuf>,
+    /// The UAV-Flow-Sim reference paths (e.g. ../shared/data/uavflow, read in place): each path
+    /// flown as the imagined polyline in free space and with a pole across it.
+    #[arg(long, conflicts_with = "scenario")]
+    uavflow: Option<PathBuf>,
+    /// With --uavflow: at most this many tasks per category.
+    #[arg(long, default_value_t = usize::MAX)]
+    per_category: usize,
+    /// Execute the reference waypoints directly, without the planner (the paper's ablation).
+    #[arg(long)]
+    no_planner: bool,
+    /// Fly every scenario twice, with and without the planner, and print both tables.
+    #[arg(long, conflicts_with = "no_planner")]
+    compare: bool,
+    /// Report folder (default: reports/sim-<scenario or suite>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Deployment file.
+    #[arg(long, default_value = "configs/sim.toml")]
+    config: PathBuf,
+    /// Seed of the simulated sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the results as JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Talk to the simulated PX4 over a pty pair (the serial path, via socat) instead of UDP.
+    #[arg(long)]
+    pty: bool,
+}
+
+fn workspace_path(p: &std::path::Path) -> PathBuf {
+    if p.exists() || p.is_absolute() {
+        return p.to_path_buf();
+    }
+    // relative paths also resolve against the source tree this binary was built from
+    let alt = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p);
+    if alt.exists() {
+        alt
+    } else {
+        p.to_path_buf()
+    }
+}
+
+fn cmd_sim(a: SimArgs) -> Result<()> {
+    use hil::scenario::{load_suite, Scenario};
+    use hil::sim::{run_scenario, SimOptions};
+    let (label, scenarios) = if let Some(dir) = &a.uavflow {
+        let dir = workspace_path(dir);
+        let (tasks, skipped) = hil::uavflow::load_tasks(&dir).map_err(|e| anyhow::anyhow!(e))?;
+        eprintln!(
+            "uavflow: {} tasks with translation, {} skipped (Turn/Rotate or no translation)",
+            tasks.len(),
+            skipped.len()
+        );
+        let mut per_cat = std::collections::BTreeMap::new();
+        let mut list = Vec::new();
+        for t in &tasks {
+            let n = per_cat.entry(t.category).or_insert(0usize);
+            if *n >= a.per_category {
+                continue;
+            }
+            *n += 1;
+            list.push(hil::uavflow::scenario_of(t, false));
+            if let Some(p) = hil::uavflow::pole_scenario_of(t) {
+                list.push(p);
+            }
+        }
+        ("uavflow".to_string(), list)
+    } else if let Some(dir) = &a.suite {
+        let dir = workspace_path(dir);
+        let label = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_else(|| "suite".into());
+        (
+            label,
+            load_suite(&dir)?
+                .into_iter()
+                .map(|(_, s)| s)
+                .collect::<Vec<_>>(),
+        )
+    } else {
+        let file = a
+            .scenario
+            .clone()
+            .unwrap_or_else(|| hil::scenario::builtin_suite_dir().join("pass_unseen_sign.toml"));
+        let s = Scenario::load(&workspace_path(&file))?;
+        (s.name.clone(), vec![s])
+    };
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("reports").join(format!("sim-{label}")));
+    let modes: Vec<bool> = if a.compare {
+        vec![false, true]
+    } else {
+        vec![a.no_planner]
+    };
+    let mut all = Vec::new();
+    let mut errors = 0usize;
+    for no_planner in modes {
+        let opts = SimOptions {
+            config_path: workspace_path(&a.config),
+            no_planner,
+            seed: a.seed,
+            transport: if a.pty {
+                hil::sim::SimTransport::Pty
+            } else {
+                hil::sim::SimTransport::Udp
+            },
+            ..SimOptions::default()
+        };
+        for (i, s) in scenarios.iter().enumerate() {
+            if scenarios.len() > 1 && !a.json {
+                eprint!(
+                    "\r[{:>3}/{}] {:<32} {}",
+                    i + 1,
+                    scenarios.len(),
+                    s.name,
+                    if no_planner { "(no planner)" } else { "" }
+                );
+            }
+            let dir = out_dir.join(if no_planner {
+                format!("{}-no-planner", s.name)
+            } else {
+                s.name.clone()
+            });
+            let run_opts = SimOptions {
+                flight_log: (scenarios.len() <= 64).then(|| dir.join("flight.ulg")),
+                ..opts.clone()
+            };
+            let (result, trace) = match run_scenario(s, &run_opts) {
+                Ok(r) => r,
+                // one bad scenario of a batch is reported and the batch goes on
+                Err(e) if scenarios.len() > 1 => {
+                    eprintln!("\nimagineuav: scenario {} not flown: {e}", s.name);
+                    errors += 1;
+                    continue;
+                }
+                Err(e) => return Err(e).with_context(|| format!("scenario {}", s.name)),
+            };
+            if scenarios.len() <= 64 {
+                hil::report::write_scenario_report(&dir, s, &result, &trace)
+                    .with_context(|| format!("writing the report into {}", dir.display()))?;
+            }
+            all.push(result);
+        }
+        if scenarios.len() > 1 && !a.json {
+            eprintln!();
+        }
+    }
+    hil::report::write_summary(&out_dir, &all)
+        .with_context(|| format!("writing {}", out_dir.display()))?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&all)?);
+    } else {
+        print!("{}", hil::report::results_table(&all));
+        if errors > 0 {
+            println!("{errors} scenario(s) could not be flown (see above)");
+        }
+        println!("report: {}", out_dir.display());
+    }
+    Ok(())
+}
+
+fn cmd_check_config(path: PathBuf) -> Result<()> {
+    let cfg = realtime::config::Config::load(&path)?;
+    println!("{}: valid ({})", path.display(), cfg.deployment.name);
+    for p in realtime::config::SCHEMA {
+        println!("  {:<36} {:<8} {}", p.key, p.unit, p.doc);
+    }
+    Ok(())
+}
+
+fn cmd_replay(logs: Vec<PathBuf>, json: bool, outputs: Option<PathBuf>) -> Result<()> {
+    let mut reports = Vec::new();
+    for log in &logs {
+        let r = hil::replay::run(log, hil::replay::ReplayOptions::default())?;
+        if let Some(dir) = &outputs {
+            std::fs::create_dir_all(dir)?;
+            let name = log
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| "log".into());
+            let path = dir.join(format!("{name}.replay.csv"));
+            r.write_outputs(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        if json {
+            println!("{}", serde_json::to_string(&r)?);
+        }
+        reports.push(r);
+    }
+    if !json {
+        print!("{}", hil::replay::format_table(&reports));
+    }
+    Ok(())
+}
+
+fn cmd_bench(what: &str, json: bool, n: usize) -> Result<()> {
+    use hil::bench;
+    let n = n.max(10);
+    let all = what == "all";
+    let mut figures = Vec::new();
+    let mut ran = false;
+    let mut run_one = |name: &str,
+                       f: &dyn Fn() -> std::result::Result<Vec<hil::figures::Figure>, String>|
+     -> Result<()> {
+        if all || what == name {
+            ran = true;
+            if !json {
+                eprintln!("bench {name} ...");
+            }
+            figures.extend(f().map_err(|e| anyhow::anyhow!("bench {name}: {e}"))?);
+        }
+        Ok(())
+    };
+    run_one("replan", &|| bench::bench_replan(n))?;
+    run_one("esdf", &|| bench::bench_esdf(n / 10))?;
+    run_one("link", &|| bench::bench_link(n))?;
+    run_one("loop", &|| bench::bench_loop(n))?;
+    run_one("inference", &|| bench::bench_inference(n / 100))?;
+    if !ran {
+        bail!(
+            "unknown bench `{what}`; choose one of: {}",
+            bench::WHAT.join(", ")
+        );
+    }
+    if json {
+        println!("{}", hil::figures::json(what, &figures));
+    } else {
+        println!("machine: {}", hil::figures::machine_description());
+        print!("{}", hil::figures::table(&figures));
+    }
+    Ok(())
+}
+
+fn default_socket() -> PathBuf {
+    realtime::config::Config::load(&realtime::config::configs_dir().join("px4_sitl.toml"))
+        .map(|c| c.control.socket_path)
+        .unwrap_or_else(|_| PathBuf::from("/tmp/imagineuav-sitl.sock"))
+}
+
+fn cmd_control(request: realtime::control::Request, socket: Option<PathBuf>) -> Result<()> {
+    let socket = socket.unwrap_or_else(default_socket);
+    let r = realtime::control::client_request(&socket, &request)
+        .with_context(|| format!("control socket {}", socket.display()))?;
+    println!("{}", serde_json::to_string_pretty(&r)?);
+    if !r.ok {
+        bail!("refused: {}", r.error.unwrap_or_default());
+    }
+    Ok(())
+}
+
+fn cmd_px4_response(data: PathBuf) -> Result<()> {
+    use hil::px4sim::response::{
+        comparison, comparison_markdown, replay_into_sim, response_figures,
+    };
+    use hil::px4sim::response_data::load_px4_response;
+    let data_dir = workspace_path(&data);
+    let d =
+        load_px4_response(&data_dir).with_context(|| format!("reading {}", data_dir.display()))?;
+    let real = response_figures(&d.real, &d.setpoints)?;
+    let mut cfg = hil::px4sim::SimPx4Config::default();
+    cfg.vehicle.noise = hil::px4sim::NoiseConfig::none();
+    let trace = replay_into_sim(&d, cfg, 77.0);
+    let sim = response_figures(&trace, &d.setpoints)?;
+    print!("{}", comparison_markdown(&comparison(&real, &sim)));
+    Ok(())
+}
+
+fn cmd_fly(config: PathBuf, scenario: Option<PathBuf>) -> Result<()> {
+    let cfg = realtime::config::Config::load(&workspace_path(&config))?;
+    let mut opts = realtime::fly::FlyOptions::default();
+    if let Some(f) = scenario {
+        let s = hil::scenario::Scenario::load(&workspace_path(&f))?;
+        let poly = hil::scenario::imagined_polyline(&s).ok_or_else(|| {
+            anyhow::anyhow!(
+                "scenario {}: only polyline imagination can be flown with --scenario",
+                s.name
+            )
+        })?;
+        let start = s.start_enu_m();
+        let local: Vec<planner::Vec3> = poly.iter().map(|p| p - start).collect();
+        opts.references = Some(Box::new(realtime::fly::RecordedReferences::new(vec![(
+            0.0, local,
+        )])));
+        opts.mission.takeoff_altitude_m = s.start.takeoff_alt_m;
+    }
+    let summary = realtime::fly::run(&cfg, opts)?;
+    println!("{}", summary.report());
+    Ok(())
+}
+
+fn run(cli: Cli) -> Result<()> {
+    use realtime::control::Request;
+    match cli.command {
+        Command::Sim(a) => cmd_sim(a),
+        Command::Fly { config, scenario } => cmd_fly(config, scenario),
+        Command::CheckConfig { config } => cmd_check_config(config),
+        Command::Replay {
+            logs,
+            json,
+            outputs,
+        } => cmd_replay(logs, json, outputs),
+        Command::Bench { what, json, n } => cmd_bench(&what, json, n),
+        Command::Instruct { text, socket } => cmd_control(Request::Instruct { text }, socket),
+        Command::Control { request, socket } => {
+            let r = match request.as_str() {
+                "status" => Request::Status,
+                "hold" => Request::Hold,
+                "land" => Request::Land,
+                other => bail!("unknown control request `{other}`; choose status, hold or land"),
+            };
+            cmd_control(r, socket)
+        }
+        Command::Px4Response { data } => cmd_px4_response(data),
+        Command::Faults { logs } => {
+            let py = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+            let opts = hil::faults::FaultOptions {
+                log_dir: Some(logs),
+                python: py.is_file().then_some(py),
+                ..hil::faults::FaultOptions::default()
+            };
+            let results = hil::faults::run_fault_suite(&opts);
+            print!("{}", hil::faults::fault_table(&results));
+            let failed = results.iter().filter(|r| !r.passed).count();
+            if failed > 0 {
+                bail!("{failed} of {} fault cases failed", results.len());
+            }
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_new(&cli.log)
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("imagineuav: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

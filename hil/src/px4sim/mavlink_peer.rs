@@ -1,0 +1,546 @@
+//! Puts [`SimPx4Core`] on a wire: UDP (PX4 SITL ports) or a pty/serial device.
+//!
+//! ## Overview
+//! [`SimPx4Link`] owns the transport and the framing (MAVLink 2, our sysid/compid, our own
+//! sequence counter). Two ways to drive it:
+//! - lockstep: the caller alternates `step(dt_s)`, `flush_outgoing()` and `poll_incoming()`
+//!   (both non-blocking) so one thread can interleave the simulated PX4 and the stack
+//!   deterministically;
+//! - real time: [`spawn_realtime`] runs that loop in a thread paced by the wall clock, until
+//!   [`RealtimeHandle::stop`].
+//!
+//! UDP follows PX4 SITL's Onboard link: we bind 127.0.0.1:14580 and send to 127.0.0.1:14540
+//! (both configurable). A pty/serial path is opened read/write, non-blocking; a real serial port
+//! must already be configured (baud, raw) — a socat pty pair is raw by construction.
+//! Malformed input is counted and dropped, never fatal.
+
+use super::core::{SimPx4Config, SimPx4Core, SimPx4Stats};
+use mavlink::dialects::common::MavMessage;
+use mavlink::error::MessageReadError;
+use mavlink::{MavHeader, MavlinkReader};
+use std::collections::VecDeque;
+use std::fs::File;
+use std::io::{ErrorKind, Read, Write};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Default local UDP address of PX4 SITL's Onboard link.
+pub const PX4_SITL_LOCAL: &str = "127.0.0.1:14580";
+/// Default remote UDP address (the offboard computer).
+pub const PX4_SITL_REMOTE: &str = "127.0.0.1:14540";
+
+/// Errors of the wire adapter.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LinkError {
+    /// Could not bind or configure the UDP socket.
+    #[error("udp {addr}: {source}")]
+    Udp {
+        /// The address involved.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Could not open the serial/pty device.
+    #[error("serial device {path}: {source}")]
+    Serial {
+        /// The device path.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Write to the transport failed.
+    #[error("sending on the link: {0}")]
+    Send(std::io::Error),
+    /// Read from the transport failed.
+    #[error("receiving on the link: {0}")]
+    Recv(std::io::Error),
+    /// The real-time thread panicked or could not be started.
+    #[error("real-time runner: {0}")]
+    Runner(String),
+}
+
+/// Which wire.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Transport {
+    /// UDP: bind `local`, send to `remote` (PX4 SITL: 14580 -> 14540).
+    Udp {
+        /// Address we bind.
+        local: SocketAddr,
+        /// Address we send to.
+        remote: SocketAddr,
+    },
+    /// A pty or serial device path, opened read/write.
+    Serial {
+        /// Device path, e.g. `/dev/pts/5`.
+        path: PathBuf,
+    },
+}
+
+impl Default for Transport {
+    fn default() -> Self {
+        // Both constants are valid literals.
+        let local = PX4_SITL_LOCAL
+            .parse()
+            .unwrap_or(SocketAddr::from(([127, 0, 0, 1], 14580)));
+        let remote = PX4_SITL_REMOTE
+            .parse()
+            .unwrap_or(SocketAddr::from(([127, 0, 0, 1], 14540)));
+        Transport::Udp { local, remote }
+    }
+}
+
+/// A byte queue the MAVLink reader pulls from; `WouldBlock` when empty.
+#[derive(Debug, Default)]
+struct Feed {
+    bytes: VecDeque<u8>,
+}
+
+impl Read for Feed {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.bytes.is_empty() {
+            return Err(ErrorKind::WouldBlock.into());
+        }
+        let n = buf.len().min(self.bytes.len());
+        for (dst, src) in buf.iter_mut().zip(self.bytes.drain(..n)) {
+            *dst = src;
+        }
+        Ok(n)
+    }
+}
+
+enum Io {
+    Udp { sock: UdpSocket, remote: SocketAddr },
+    Serial { file: File, path: PathBuf },
+}
+
+/// Serializes `msg` as one MAVLink 2 frame into `out` (appended); returns its length.
+pub fn encode_frame(out: &mut Vec<u8>, sysid: u8, compid: u8, seq: u8, msg: &MavMessage) -> usize {
+    let header = MavHeader {
+        system_id: sysid as u32,
+        component_id: compid,
+        sequence: seq,
+    };
+    // Writing into a Vec cannot fail.
+    mavlink::write_v2_msg(out, header, msg).unwrap_or(0)
+}
+
+/// Whether `msg` carries the vehicle's position estimate (LOCAL_POSITION_NED, ODOMETRY): the
+/// messages an odometry dropout removes.
+pub fn is_position_telemetry(msg: &MavMessage) -> bool {
+    matches!(
+        msg,
+        MavMessage::LOCAL_POSITION_NED(_) | MavMessage::ODOMETRY(_)
+    )
+}
+
+/// The simulated PX4 on a wire.
+pub struct SimPx4Link {
+    core: SimPx4Core,
+    io: Io,
+    reader: MavlinkReader<Feed>,
+    seq: u8,
+    tx: Vec<u8>,
+    rx: Vec<u8>,
+    max_feed_bytes: usize,
+}
+
+impl SimPx4Link {
+    /// Binds `local` and sends to `remote`.
+    ///
+    /// # Errors
+    /// [`LinkError::Udp`] when the address cannot be bound.
+    pub fn udp(core: SimPx4Core, local: SocketAddr, remote: SocketAddr) -> Result<Self, LinkError> {
+        let sock = UdpSocket::bind(local).map_err(|source| LinkError::Udp {
+            addr: local,
+            source,
+        })?;
+        sock.set_nonblocking(true)
+            .map_err(|source| LinkError::Udp {
+                addr: local,
+                source,
+            })?;
+        Ok(Self::with_io(core, Io::Udp { sock, remote }))
+    }
+
+    /// Opens a pty/serial device read/write, non-blocking.
+    ///
+    /// # Errors
+    /// [`LinkError::Serial`] when the device cannot be opened.
+    pub fn serial(core: SimPx4Core, path: &Path) -> Result<Self, LinkError> {
+        use std::os::unix::fs::OpenOptionsExt;
+        const O_NONBLOCK: i32 = 0o4000; // Linux
+        const O_NOCTTY: i32 = 0o400; // Linux
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .custom_flags(O_NONBLOCK | O_NOCTTY)
+            .open(path)
+            .map_err(|source| LinkError::Serial {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        Ok(Self::with_io(
+            core,
+            Io::Serial {
+                file,
+                path: path.to_path_buf(),
+            },
+        ))
+    }
+
+    /// Opens whichever `transport` names.
+    ///
+    /// # Errors
+    /// As [`SimPx4Link::udp`] / [`SimPx4Link::serial`].
+    pub fn open(core: SimPx4Core, transport: &Transport) -> Result<Self, LinkError> {
+        match transport {
+            Transport::Udp { local, remote } => Self::udp(core, *local, *remote),
+            Transport::Serial { path } => Self::serial(core, path),
+        }
+    }
+
+    fn with_io(core: SimPx4Core, io: Io) -> Self {
+        Self {
+            core,
+            io,
+            reader: MavlinkReader::new(Feed::default()),
+            seq: 0,
+            tx: Vec::with_capacity(4096),
+            rx: vec![0; 65_536],
+            max_feed_bytes: 1 << 20,
+        }
+    }
+
+    /// The bound UDP address (None on serial).
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        match &self.io {
+            Io::Udp { sock, .. } => sock.local_addr().ok(),
+            Io::Serial { .. } => None,
+        }
+    }
+
+    /// The core (vehicle state, stats).
+    pub fn core(&self) -> &SimPx4Core {
+        &self.core
+    }
+
+    /// The core, mutable.
+    pub fn core_mut(&mut self) -> &mut SimPx4Core {
+        &mut self.core
+    }
+
+    /// Advances the simulation by `dt_s` (no I/O).
+    pub fn step(&mut self, dt_s: f64) {
+        self.core.step(dt_s);
+    }
+
+    /// Sends every message that is due at the core's current time. Non-blocking.
+    ///
+    /// # Errors
+    /// [`LinkError::Send`] on a transport error other than "would block" / "refused".
+    pub fn flush_outgoing(&mut self) -> Result<usize, LinkError> {
+        self.flush_outgoing_filtered(|_| true)
+    }
+
+    /// Like [`flush_outgoing`](Self::flush_outgoing), but only the due messages for which
+    /// `keep` is true go on the wire; the others are dropped (fault injection: a blackhole of
+    /// some streams only, e.g. [`is_position_telemetry`]). Returns the number sent.
+    ///
+    /// # Errors
+    /// As [`flush_outgoing`](Self::flush_outgoing).
+    pub fn flush_outgoing_filtered(
+        &mut self,
+        mut keep: impl FnMut(&MavMessage) -> bool,
+    ) -> Result<usize, LinkError> {
+        let now = self.core.time_s();
+        let (sys, comp) = (
+            self.core.config().system_id,
+            self.core.config().component_id,
+        );
+        let msgs: Vec<MavMessage> = self.core.due_messages(now).collect();
+        let mut sent = 0;
+        for msg in msgs.iter().filter(|m| keep(m)) {
+            self.tx.clear();
+            encode_frame(&mut self.tx, sys, comp, self.seq, msg);
+            self.seq = self.seq.wrapping_add(1);
+            let r = match &mut self.io {
+                Io::Udp { sock, remote } => sock.send_to(&self.tx, *remote).map(|_| ()),
+                Io::Serial { file, .. } => file.write_all(&self.tx),
+            };
+            match r {
+                Ok(()) => sent += 1,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::WouldBlock | ErrorKind::ConnectionRefused
+                    ) => {}
+                Err(e) => return Err(LinkError::Send(e)),
+            }
+        }
+        Ok(sent)
+    }
+
+    /// Reads everything available, decodes it and hands it to the core at the current time.
+    /// Non-blocking; returns the number of messages handled.
+    ///
+    /// # Errors
+    /// [`LinkError::Recv`] on a transport error other than "would block" / "refused".
+    pub fn poll_incoming(&mut self) -> Result<usize, LinkError> {
+        loop {
+            let r = match &mut self.io {
+                Io::Udp { sock, .. } => sock.recv_from(&mut self.rx).map(|(n, _)| n),
+                Io::Serial { file, .. } => file.read(&mut self.rx),
+            };
+            match r {
+                Ok(0) => break,
+                Ok(n) => {
+                    let feed = &mut self.reader.get_mut().bytes;
+                    if feed.len() + n > self.max_feed_bytes {
+                        feed.clear();
+                        self.core.count_decode_error();
+                    }
+                    feed.extend(&self.rx[..n]);
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::WouldBlock | ErrorKind::ConnectionRefused
+                    ) =>
+                {
+                    break
+                }
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => {
+                    // A pty whose other end closed reports EIO: nothing to read.
+                    if matches!(self.io, Io::Serial { .. }) && e.raw_os_error() == Some(5) {
+                        break;
+                    }
+                    return Err(LinkError::Recv(e));
+                }
+            }
+        }
+        let now = self.core.time_s();
+        let mut handled = 0;
+        loop {
+            match self.reader.read_any_message::<MavMessage>() {
+                Ok((header, msg)) => {
+                    self.core.handle_message(&msg, &header, now);
+                    handled += 1;
+                }
+                Err(MessageReadError::Io(_)) => break,
+                Err(_) => self.core.count_decode_error(),
+            }
+        }
+        Ok(handled)
+    }
+
+    /// Drops every message that is due instead of sending it (a blackholed link, for fault
+    /// injection); returns how many were dropped.
+    pub fn discard_outgoing(&mut self) -> usize {
+        let now = self.core.time_s();
+        self.core.due_messages(now).count()
+    }
+
+    /// Reads and drops everything waiting on the wire without handling it (a blackholed link,
+    /// for fault injection); returns the bytes dropped.
+    pub fn discard_incoming(&mut self) -> usize {
+        let mut dropped = 0;
+        loop {
+            let r = match &mut self.io {
+                Io::Udp { sock, .. } => sock.recv_from(&mut self.rx).map(|(n, _)| n),
+                Io::Serial { file, .. } => file.read(&mut self.rx),
+            };
+            match r {
+                Ok(0) | Err(_) => break,
+                Ok(n) => dropped += n,
+            }
+        }
+        dropped
+    }
+
+    /// Reopens the pty/serial device at the same path (after it vanished and came back, e.g. a
+    /// restarted socat pair); returns `Ok(false)` on UDP.
+    ///
+    /// # Errors
+    /// [`LinkError::Serial`] when the device cannot be opened.
+    pub fn reopen_serial(&mut self) -> Result<bool, LinkError> {
+        let Io::Serial { path, .. } = &self.io else {
+            return Ok(false);
+        };
+        let path = path.clone();
+        let fresh = Self::serial(SimPx4Core::new(self.core.config().clone()), &path)?;
+        self.io = fresh.io;
+        self.reader.get_mut().bytes.clear();
+        Ok(true)
+    }
+
+    /// The device path (None on UDP).
+    pub fn serial_path(&self) -> Option<&Path> {
+        match &self.io {
+            Io::Serial { path, .. } => Some(path),
+            Io::Udp { .. } => None,
+        }
+    }
+}
+
+/// Configuration of the real-time runner.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RealtimeConfig {
+    /// The simulated PX4.
+    pub sim: SimPx4Config,
+    /// The wire.
+    pub transport: Transport,
+    /// Simulated seconds per wall second (1.0 = real time).
+    pub speed: f64,
+    /// Wall-clock period of the loop [s].
+    pub tick_s: f64,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            sim: SimPx4Config::default(),
+            transport: Transport::default(),
+            speed: 1.0,
+            tick_s: 0.002,
+        }
+    }
+}
+
+/// A snapshot of the running simulation, refreshed every tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RealtimeStatus {
+    /// Simulated time [s].
+    pub time_s: f64,
+    /// Armed.
+    pub armed: bool,
+    /// HEARTBEAT custom_mode now.
+    pub custom_mode: u32,
+    /// Ground-truth position NED [m].
+    pub p_ned_m: [f64; 3],
+    /// Failsafe activations.
+    pub failsafe_count: u32,
+    /// Simulated time of the last failsafe [s].
+    pub last_failsafe_s: Option<f64>,
+    /// Simulated arrival time of the last setpoint [s].
+    pub last_setpoint_s: Option<f64>,
+    /// Counters.
+    pub stats: SimPx4Stats,
+}
+
+/// Handle of a running real-time simulation.
+pub struct RealtimeHandle {
+    stop: Arc<AtomicBool>,
+    status: Arc<Mutex<RealtimeStatus>>,
+    join: Option<JoinHandle<Result<SimPx4Stats, LinkError>>>,
+    local_addr: Option<SocketAddr>,
+}
+
+impl RealtimeHandle {
+    /// The latest status.
+    pub fn status(&self) -> RealtimeStatus {
+        match self.status.lock() {
+            Ok(s) => *s,
+            Err(p) => *p.into_inner(),
+        }
+    }
+
+    /// The bound UDP address (None on serial).
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.local_addr
+    }
+
+    /// Stops the thread and returns the final counters.
+    ///
+    /// # Errors
+    /// The error that ended the loop, or [`LinkError::Runner`] if it panicked.
+    pub fn stop(mut self) -> Result<SimPx4Stats, LinkError> {
+        self.stop.store(true, Ordering::SeqCst);
+        match self.join.take() {
+            Some(j) => j
+                .join()
+                .map_err(|_| LinkError::Runner("thread panicked".into()))?,
+            None => Err(LinkError::Runner("already stopped".into())),
+        }
+    }
+}
+
+impl Drop for RealtimeHandle {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(j) = self.join.take() {
+            let _ = j.join();
+        }
+    }
+}
+
+fn snapshot(link: &SimPx4Link) -> RealtimeStatus {
+    let v = link.core().vehicle();
+    let p = v.truth().p_ned_m;
+    RealtimeStatus {
+        time_s: v.time_s(),
+        armed: v.armed(),
+        custom_mode: v.mode().custom_mode(),
+        p_ned_m: [p.x, p.y, p.z],
+        failsafe_count: v.failsafe_count(),
+        last_failsafe_s: v.last_failsafe_s(),
+        last_setpoint_s: v.last_setpoint_s(),
+        stats: link.core().stats(),
+    }
+}
+
+/// Opens the transport and runs the simulated PX4 in a thread, paced by the wall clock.
+///
+/// # Errors
+/// When the transport cannot be opened (the thread is not started then).
+pub fn spawn_realtime(cfg: RealtimeConfig) -> Result<RealtimeHandle, LinkError> {
+    let mut link = SimPx4Link::open(SimPx4Core::new(cfg.sim.clone()), &cfg.transport)?;
+    let local_addr = link.local_addr();
+    let stop = Arc::new(AtomicBool::new(false));
+    let status = Arc::new(Mutex::new(snapshot(&link)));
+    let (stop2, status2) = (stop.clone(), status.clone());
+    let speed = if cfg.speed.is_finite() && cfg.speed > 0.0 {
+        cfg.speed
+    } else {
+        1.0
+    };
+    let tick = Duration::from_secs_f64(cfg.tick_s.clamp(0.0005, 0.05));
+    let join = std::thread::Builder::new()
+        .name("px4sim".into())
+        .spawn(move || -> Result<SimPx4Stats, LinkError> {
+            let start = Instant::now();
+            let mut next = start;
+            while !stop2.load(Ordering::SeqCst) {
+                link.poll_incoming()?;
+                let target = start.elapsed().as_secs_f64() * speed;
+                let dt = target - link.core().time_s();
+                if dt > 0.0 {
+                    link.step(dt);
+                }
+                link.flush_outgoing()?;
+                if let Ok(mut s) = status2.lock() {
+                    *s = snapshot(&link);
+                }
+                next += tick;
+                let now = Instant::now();
+                if next > now {
+                    std::thread::sleep(next - now);
+                } else {
+                    next = now;
+                }
+            }
+            Ok(link.core().stats())
+        })
+        .map_err(|e| LinkError::Runner(e.to_string()))?;
+    Ok(RealtimeHandle {
+        stop,
+        status,
+        join: Some(join),
+        local_addr,
+    })
+}

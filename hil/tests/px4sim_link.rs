@@ -1,0 +1,327 @@
+//! The simulated PX4 on real wires, against an independent MAVLink implementation (pymavlink)
+//! acting as the offboard computer: UDP (PX4 SITL convention, ephemeral ports) and a socat pty
+//! pair (the serial path). Also: malformed bytes on the wire are counted and dropped.
+
+use hil::px4sim::mavlink_peer::encode_frame;
+use hil::px4sim::{
+    spawn_realtime, RealtimeConfig, SimPx4Config, SimPx4Core, SimPx4Link, Transport,
+};
+use mavlink::dialects::common::*;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The offboard computer: prestream, a too-early OFFBOARD request, set mode, arm, take-off,
+/// stop the stream, watch the failsafe in the heartbeat. Prints one JSON line.
+const CLIENT: &str = r#"
+import json, os, sys, time
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+
+class PtyLink(mavutil.mavfile):
+    def __init__(self, path):
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        mavutil.mavfile.__init__(self, fd, path, source_system=255, source_component=190)
+    def recv(self, n=None):
+        try:
+            return os.read(self.fd, n or 4096)
+        except (BlockingIOError, OSError):
+            return b""
+    def write(self, buf):
+        os.write(self.fd, buf)
+
+kind, addr = sys.argv[1], sys.argv[2]
+if kind == "udp":
+    m = mavutil.mavlink_connection("udpin:" + addr, source_system=255, source_component=190)
+else:
+    m = PtyLink(addr)
+res = {}
+hb = m.wait_heartbeat(timeout=10)
+res["hb"] = [hb.type, hb.autopilot, hb.custom_mode, hb.get_srcSystem(), hb.get_srcComponent()]
+last_hb = [0.0]
+def sp():
+    m.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 0, 0, -3, 0, 0, 0, 0, 0, 0, 0, 0)
+    now = time.time()
+    if now - last_hb[0] > 1.0:
+        m.mav.heartbeat_send(18, 8, 0, 0, 0)
+        last_hb[0] = now
+counts = {}
+state = {"z": 0.0, "mode": None, "armed": False}
+def pump():
+    while True:
+        msg = m.recv_match(blocking=False)
+        if msg is None:
+            return
+        t = msg.get_type()
+        counts[t] = counts.get(t, 0) + 1
+        if t == "LOCAL_POSITION_NED":
+            state["z"] = msg.z
+        elif t == "HEARTBEAT":
+            state["mode"] = msg.custom_mode
+            state["armed"] = bool(msg.base_mode & 128)
+        elif t == "COMMAND_ACK":
+            state.setdefault("acks", []).append([msg.command, msg.result])
+def stream(secs, until=None):
+    t_end = time.time() + secs
+    while time.time() < t_end:
+        sp(); pump()
+        if until and until():
+            return True
+        time.sleep(0.02)
+    return False
+def command(cmd, p1, p2):
+    state["acks"] = []
+    m.mav.command_long_send(1, 1, cmd, 0, p1, p2, 0, 0, 0, 0, 0)
+    stream(1.0, lambda: len(state["acks"]) > 0)
+    return state["acks"][0][1] if state["acks"] else None
+res["early_set_mode"] = command(176, 1, 6)
+stream(1.5)
+res["set_mode"] = command(176, 1, 6)
+res["arm"] = command(400, 1, 0)
+t0 = time.time()
+counts.clear()
+ok = stream(12.0, lambda: state["z"] < -2.85)
+res["takeoff_s"] = time.time() - t0 if ok else None
+res["rates"] = {k: v / (time.time() - t0) for k, v in counts.items()}
+stream(1.5)
+res["mode_before_stop"] = state["mode"]
+t_stop = time.time()
+while time.time() - t_stop < 4.0:
+    pump()
+    if state["mode"] == 0x03040000:
+        break
+    time.sleep(0.01)
+res["failsafe_seen_s"] = time.time() - t_stop
+res["mode_after_stop"] = state["mode"]
+res["armed_after_stop"] = state["armed"]
+print(json.dumps(res))
+"#;
+
+fn python() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("SKIP: {} not found (pymavlink oracle)", p.display());
+        None
+    }
+}
+
+fn run_client(py: &Path, kind: &str, addr: &str) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("client.py");
+    std::fs::write(&script, CLIENT).unwrap();
+    let out = Command::new(py)
+        .arg(&script)
+        .arg(kind)
+        .arg(addr)
+        .env("MAVLINK20", "1")
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "client failed: {text}");
+    let line = text.lines().last().unwrap_or("");
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("client output {text:?}: {e}"))
+}
+
+fn check_flight(res: &serde_json::Value, status: &hil::px4sim::mavlink_peer::RealtimeStatus) {
+    println!("{res}");
+    assert_eq!(
+        res["hb"],
+        serde_json::json!([2, 12, 0x0304_0000, 1, 1]),
+        "heartbeat as PX4"
+    );
+    assert_eq!(
+        res["early_set_mode"], 1,
+        "OFFBOARD before a stream: TEMPORARILY_REJECTED"
+    );
+    assert_eq!(res["set_mode"], 0);
+    assert_eq!(res["arm"], 0);
+    let tko = res["takeoff_s"].as_f64().expect("reached 2.85 m");
+    assert!(tko < 10.0, "take-off {tko} s");
+    assert_eq!(res["mode_before_stop"], 0x0006_0000);
+    let rates = &res["rates"];
+    for (name, hz) in [
+        ("LOCAL_POSITION_NED", 30.0),
+        ("ATTITUDE_QUATERNION", 50.0),
+        ("ODOMETRY", 30.0),
+        ("HEARTBEAT", 1.0),
+    ] {
+        let got = rates[name].as_f64().unwrap_or(0.0);
+        assert!(
+            (got - hz).abs() < 0.25 * hz + 0.3,
+            "{name}: {got:.1} Hz, want {hz}"
+        );
+    }
+    assert_eq!(
+        res["mode_after_stop"], 0x0304_0000,
+        "left OFFBOARD into AUTO_LOITER"
+    );
+    assert_eq!(res["armed_after_stop"], true);
+    // The heartbeat is 1 Hz, so the client sees the change up to 1 s late; the exact time is on
+    // the simulated clock: the failsafe fires COM_OF_LOSS_T (1 s) after the last setpoint, +0.1 s.
+    assert!(res["failsafe_seen_s"].as_f64().unwrap() < 1.0 + 1.0 + 0.3);
+    let dt = status.last_failsafe_s.unwrap() - status.last_setpoint_s.unwrap();
+    assert!(
+        dt > 1.0 && dt <= 1.1,
+        "failsafe {dt:.3} s after the last setpoint"
+    );
+}
+
+#[test]
+fn udp_handshake_takeoff_and_failsafe_with_pymavlink() {
+    let Some(py) = python() else { return };
+    // The client's port: take a free one, release it, hand it to both sides.
+    let client_port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let remote: SocketAddr = format!("127.0.0.1:{client_port}").parse().unwrap();
+    let cfg = RealtimeConfig {
+        transport: Transport::Udp {
+            local: "127.0.0.1:0".parse().unwrap(),
+            remote,
+        },
+        ..RealtimeConfig::default()
+    };
+    let handle = spawn_realtime(cfg).unwrap();
+    let res = run_client(&py, "udp", &format!("127.0.0.1:{client_port}"));
+    let status = handle.status();
+    let stats = handle.stop().unwrap();
+    assert!(stats.rx_setpoints > 100);
+    check_flight(&res, &status);
+}
+
+struct Socat(std::process::Child);
+impl Drop for Socat {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn pty_pair(dir: &Path) -> Option<(Socat, PathBuf, PathBuf)> {
+    let (a, b) = (dir.join("px4"), dir.join("stack"));
+    let child = Command::new("socat")
+        .arg(format!("pty,raw,echo=0,link={}", a.display()))
+        .arg(format!("pty,raw,echo=0,link={}", b.display()))
+        .stderr(Stdio::null())
+        .spawn();
+    let Ok(child) = child else {
+        eprintln!("SKIP: socat not available");
+        return None;
+    };
+    let guard = Socat(child);
+    let t0 = Instant::now();
+    while !(a.exists() && b.exists()) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "socat did not create the ptys"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Some((guard, a, b))
+}
+
+#[test]
+fn pty_handshake_takeoff_and_failsafe_with_pymavlink() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_socat, a, b)) = pty_pair(dir.path()) else {
+        return;
+    };
+    let cfg = RealtimeConfig {
+        transport: Transport::Serial { path: a },
+        ..RealtimeConfig::default()
+    };
+    let handle = spawn_realtime(cfg).unwrap();
+    let res = run_client(&py, "pty", &b.display().to_string());
+    let status = handle.status();
+    let stats = handle.stop().unwrap();
+    assert!(stats.rx_setpoints > 100);
+    check_flight(&res, &status);
+}
+
+#[test]
+fn malformed_bytes_are_counted_and_dropped() {
+    let peer = UdpSocket::bind("127.0.0.1:0").unwrap();
+    peer.set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let core = SimPx4Core::new(SimPx4Config::default());
+    let mut link = SimPx4Link::udp(
+        core,
+        "127.0.0.1:0".parse().unwrap(),
+        peer.local_addr().unwrap(),
+    )
+    .unwrap();
+    let sim_addr = link.local_addr().unwrap();
+    let cmd = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: 6.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::default()
+    });
+    let mut good = Vec::new();
+    encode_frame(&mut good, 255, 190, 0, &cmd);
+    // Garbage, a frame with a broken CRC, a truncated frame, random bytes with STX markers,
+    // an unknown message id with a plausible header, and an empty datagram.
+    let mut bad_crc = good.clone();
+    let last = bad_crc.len() - 1;
+    bad_crc[last] ^= 0xFF;
+    let mut noise = vec![0u8; 4096];
+    let mut x: u32 = 12345;
+    for b in noise.iter_mut() {
+        x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+        *b = if x.is_multiple_of(17) {
+            0xFD
+        } else {
+            (x >> 16) as u8
+        };
+    }
+    let unknown = [
+        0xFDu8, 9, 0, 0, 7, 255, 190, 0xEE, 0xEE, 0xEE, 1, 2, 3, 4, 5, 6, 7, 8, 9, 0, 0,
+    ];
+    for d in [
+        &b"\x00\x01garbage"[..],
+        &bad_crc,
+        &good[..good.len() / 2],
+        &noise,
+        &unknown,
+        &[],
+    ] {
+        peer.send_to(d, sim_addr).unwrap();
+    }
+    // Then a valid command must still be answered.
+    peer.send_to(&good, sim_addr).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let mut handled = 0;
+    for _ in 0..20 {
+        handled += link.poll_incoming().unwrap();
+        link.step(0.01);
+        link.flush_outgoing().unwrap();
+    }
+    assert!(handled >= 1, "the valid command got through");
+    let mut buf = [0u8; 2048];
+    let mut got_ack = false;
+    let t0 = Instant::now();
+    while !got_ack && t0.elapsed() < Duration::from_secs(2) {
+        let Ok(n) = peer.recv(&mut buf) else { break };
+        let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+        while let Ok((_, m)) = r.read_any_message::<MavMessage>() {
+            if let MavMessage::COMMAND_ACK(a) = m {
+                got_ack = a.command == MavCmd::MAV_CMD_DO_SET_MODE;
+            }
+        }
+    }
+    assert!(got_ack, "COMMAND_ACK after the garbage");
+    assert_eq!(
+        link.core().stats().rx_commands,
+        1,
+        "only the valid command was taken"
+    );
+}
