@@ -171,6 +171,19 @@ pub fn bench_inference(n: usize) -> Result<Vec<Figure>, String> {
         .iter()
         .map(|s| Figure::from_samples(&format!("inference stage {}", s.name), "us", &s.samples_us))
         .collect();
+    // each stage's bare session.run calls alone (compose runs no model)
+    figs.extend(
+        r.bare_stages
+            .iter()
+            .filter(|s| s.name != "compose")
+            .map(|s| {
+                Figure::from_samples(
+                    &format!("bare session.run, stage {}", s.name),
+                    "us",
+                    &s.samples_us,
+                )
+            }),
+    );
     figs.push(Figure::from_samples(
         "inference pipeline (whole)",
         "us",

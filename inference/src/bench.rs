@@ -33,6 +33,9 @@ pub struct BenchReport {
     pub pipeline_us: Vec<f64>,
     /// Bare `session.run` baseline runs, µs.
     pub bare_us: Vec<f64>,
+    /// Per-stage samples of the bare runs (`compose` all 0: it runs no model), so that each
+    /// stage's own overhead can be told apart.
+    pub bare_stages: Vec<StageSamples>,
 }
 
 /// Median of `v` (NaN when empty).
@@ -99,6 +102,7 @@ pub fn bench_inference(
             samples_us: Vec::with_capacity(samples),
         })
         .collect();
+    let mut bare_stages = stages.clone();
     let mut pipeline_us = Vec::with_capacity(samples);
     let mut bare_us = Vec::with_capacity(samples);
     for k in 0..samples {
@@ -128,10 +132,22 @@ pub fn bench_inference(
         let t0 = Instant::now();
         pipe.bare_runs()?;
         bare_us.push(t0.elapsed().as_secs_f64() * 1e6);
+        let b = pipe.last_bare_times();
+        for (s, v) in bare_stages.iter_mut().zip([
+            b.text_us,
+            b.encode_us,
+            b.denoise_us,
+            b.decode_us,
+            b.extract_us,
+            b.compose_us,
+        ]) {
+            s.samples_us.push(v);
+        }
     }
     Ok(BenchReport {
         stages,
         pipeline_us,
         bare_us,
+        bare_stages,
     })
 }

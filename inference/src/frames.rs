@@ -67,6 +67,18 @@ impl Frame256 {
         }
         let k = FRAME_SIDE / s;
         let scale = 2.0 / (255.0 * (k * k) as f32);
+        if k == 1 {
+            // full size (the ImagineUAV contract): a plain de-interleave, no block sums
+            let n = s * s;
+            let (r, gb) = out.split_at_mut(n);
+            let (g, b) = gb.split_at_mut(n);
+            for (((px, r), g), b) in self.rgb.chunks_exact(3).zip(r).zip(g).zip(b) {
+                *r = f32::from(px[0]) * scale - 1.0;
+                *g = f32::from(px[1]) * scale - 1.0;
+                *b = f32::from(px[2]) * scale - 1.0;
+            }
+            return Ok(());
+        }
         // one sequential pass over the interleaved bytes; block sums accumulate in `out`
         out.fill(0.0);
         for row in 0..FRAME_SIDE {
@@ -356,6 +368,38 @@ mod tests {
         f.to_planar(16, &mut out).unwrap();
         assert!(out.iter().all(|v| (v - 1.0).abs() < 1e-6));
         assert!(f.to_planar(15, &mut out).is_err());
+    }
+
+    #[test]
+    fn full_size_planar_is_the_exact_per_pixel_value_and_averages_to_the_box_path() {
+        let mut f = Frame256::black();
+        for (i, b) in f.rgb.iter_mut().enumerate() {
+            *b = (i * 7 % 251) as u8;
+        }
+        let mut full = vec![0.0f32; 3 * 256 * 256];
+        f.to_planar(256, &mut full).unwrap();
+        for (row, col) in [(0, 0), (17, 200), (255, 255)] {
+            for c in 0..3 {
+                let v = f.pixel(row, col)[c];
+                let want = f32::from(v) * 2.0 / 255.0 - 1.0;
+                assert!((full[(c * 256 + row) * 256 + col] - want).abs() < 1e-6);
+            }
+        }
+        // averaging the full-size planes over 16 x 16 blocks gives the general path's result
+        let mut small = vec![0.0f32; 3 * 16 * 16];
+        f.to_planar(16, &mut small).unwrap();
+        for c in 0..3 {
+            for (r, q) in [(0, 0), (5, 9), (15, 15)] {
+                let mut m = 0.0f64;
+                for y in 0..16 {
+                    for x in 0..16 {
+                        m += f64::from(full[(c * 256 + r * 16 + y) * 256 + q * 16 + x]);
+                    }
+                }
+                let got = f64::from(small[(c * 16 + r) * 16 + q]);
+                assert!((m / 256.0 - got).abs() < 1e-5, "c{c} ({r},{q})");
+            }
+        }
     }
 
     #[test]

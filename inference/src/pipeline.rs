@@ -26,7 +26,7 @@ use crate::polyline::{self, Polyline, PolylineLimits, Pose};
 use crate::runtime::Runtime;
 use crate::sampler::{self, NoiseRng, SamplerConfig};
 use crate::session::{load_model, ModelSession, SessionConfig};
-use crate::stage::{data_mut, output, output_len_checked, zeros_f32, zeros_i64};
+use crate::stage::{all_finite, data_mut, output, output_len_checked, zeros_f32, zeros_i64};
 use crate::tokenizer::{HashTokenizer, Tokenizer};
 
 /// Where the five models are.
@@ -309,6 +309,7 @@ pub struct Pipeline {
     timestep: Tensor<f32>,
     frames: Vec<f32>,
     last: StageTimes,
+    last_bare: StageTimes,
 }
 
 impl std::fmt::Debug for Pipeline {
@@ -370,6 +371,7 @@ impl Pipeline {
             ts,
             cfg,
             last: StageTimes::default(),
+            last_bare: StageTimes::default(),
         };
         if pipe.cfg.warmup {
             let frame = Frame256::black();
@@ -397,6 +399,12 @@ impl Pipeline {
     /// Stage times of the last run.
     pub fn last_times(&self) -> StageTimes {
         self.last
+    }
+
+    /// Stage times of the last [`Pipeline::bare_runs`] (the same stages' `session.run` calls
+    /// only; `compose_us` 0): what each stage of [`Pipeline::last_times`] is compared against.
+    pub fn last_bare_times(&self) -> StageTimes {
+        self.last_bare
     }
 
     /// The latent after the last [`Pipeline::imagine_latent`], [1, C, T, H, W] flattened.
@@ -470,8 +478,15 @@ impl Pipeline {
                     "cond_latent" => &self.cond
                 ])
                 .map_err(ort_err("dit"))?;
-            let v = output(&outs, "dit", "velocity", p.latent_len())?;
-            sampler::euler_step(data_mut(&mut self.latent), v, self.ts[k + 1] - self.ts[k]);
+            let v = output_len_checked(&outs, "dit", "velocity", p.latent_len())?;
+            let dt = self.ts[k + 1] - self.ts[k];
+            if !sampler::euler_step_checked(data_mut(&mut self.latent), v, dt) {
+                return Err(InferenceError::NonFinite {
+                    model: "dit",
+                    tensor: "velocity",
+                    index: v.iter().position(|x| !x.is_finite()).unwrap_or(0),
+                });
+            }
         }
         self.last.denoise_us = us(t0);
         Ok(())
@@ -496,12 +511,10 @@ impl Pipeline {
         let mut finite = true;
         for c in 0..3 {
             for k in 0..f {
+                // one plane (S x S) at a time: checked while it is in cache, then memcpy
                 let src = &fr[(c * f + k) * plane..(c * f + k + 1) * plane];
-                let dst = &mut self.frames[(k * 3 + c) * plane..(k * 3 + c + 1) * plane];
-                for (d, &v) in dst.iter_mut().zip(src) {
-                    finite &= v.is_finite();
-                    *d = v;
-                }
+                finite &= all_finite(src);
+                self.frames[(k * 3 + c) * plane..(k * 3 + c + 1) * plane].copy_from_slice(src);
             }
         }
         if !finite {
@@ -554,18 +567,23 @@ impl Pipeline {
     /// # Errors
     /// ONNX Runtime errors.
     pub fn bare_runs(&mut self) -> Result<()> {
+        let t0 = Instant::now();
         drop(
             self.text
                 .session
                 .run(ort::inputs!["token_ids" => &self.tokens])
                 .map_err(ort_err("text_encoder"))?,
         );
+        self.last_bare.text_us = us(t0);
+        let t0 = Instant::now();
         drop(
             self.venc
                 .session
                 .run(ort::inputs!["frame" => &self.frame_in])
                 .map_err(ort_err("vae_encoder"))?,
         );
+        self.last_bare.encode_us = us(t0);
+        let t0 = Instant::now();
         for _ in 0..self.ts.len() - 1 {
             drop(
                 self.dit
@@ -579,12 +597,18 @@ impl Pipeline {
                     .map_err(ort_err("dit"))?,
             );
         }
+        self.last_bare.denoise_us = us(t0);
+        let t0 = Instant::now();
         drop(
             self.vdec
                 .session
                 .run(ort::inputs!["latent" => &self.latent])
                 .map_err(ort_err("vae_decoder"))?,
         );
-        self.extractor.bare_runs(&self.frames)
+        self.last_bare.decode_us = us(t0);
+        let t0 = Instant::now();
+        self.extractor.bare_runs(&self.frames)?;
+        self.last_bare.extract_us = us(t0);
+        Ok(())
     }
 }

@@ -57,12 +57,41 @@ pub(crate) fn output<'a>(
     expect_len: usize,
 ) -> Result<&'a [f32]> {
     let data = output_len_checked(outs, model, name, expect_len)?;
-    if let Some(index) = data.iter().position(|v| !v.is_finite()) {
+    if !all_finite(data) {
         return Err(InferenceError::NonFinite {
             model,
             tensor: name,
-            index,
+            index: data.iter().position(|v| !v.is_finite()).unwrap_or(0),
         });
     }
     Ok(data)
+}
+
+/// Whether every value is finite: a branch-free maximum of the magnitude bits per block of 256
+/// (the compiler vectorizes it; an early-exit `position` does not), stopping at the first bad
+/// block. NaN and infinity are exactly the values whose exponent bits are all ones.
+pub(crate) fn all_finite(data: &[f32]) -> bool {
+    data.chunks(256)
+        .all(|c| c.iter().fold(0u32, |m, v| m.max(v.to_bits() & 0x7fff_ffff)) < 0x7f80_0000)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::all_finite;
+
+    #[test]
+    fn all_finite_finds_every_kind_of_non_finite_anywhere() {
+        let mut v = vec![1.5f32; 1000];
+        v[17] = -f32::MAX;
+        v[18] = f32::MIN_POSITIVE / 2.0; // subnormal: finite
+        assert!(all_finite(&v));
+        assert!(all_finite(&[]));
+        for bad in [f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            for at in [0, 255, 256, 999] {
+                let mut w = v.clone();
+                w[at] = bad;
+                assert!(!all_finite(&w), "{bad} at {at}");
+            }
+        }
+    }
 }
