@@ -189,6 +189,12 @@ impl AnyExecutive {
     pub(crate) fn counters(&self) -> ExecCounters {
         with_exec!(self, e => e.counters())
     }
+    pub(crate) fn active_spline(&self) -> Option<(u64, &[Vec3], f64)> {
+        with_exec!(self, e => e.active_spline())
+    }
+    pub(crate) fn reference(&self) -> Option<&Reference> {
+        with_exec!(self, e => e.reference())
+    }
     pub(crate) fn phase(&self) -> Phase {
         with_exec!(self, e => e.phase())
     }
@@ -288,6 +294,7 @@ pub struct Stack {
     commands_sent: u64,
     command_sent_ns: Option<(u16, u64)>,
     last_output: Option<TickOutput>,
+    logged_reference_seq: Option<u64>,
     last_replan: Option<ReplanReport>,
     last_setpoint: Option<MotionSample>,
     now_ns: u64,
@@ -346,6 +353,7 @@ impl Stack {
             commands_sent: 0,
             command_sent_ns: None,
             last_output: None,
+            logged_reference_seq: None,
             last_replan: None,
             last_setpoint: None,
             now_ns,
@@ -406,6 +414,32 @@ impl Stack {
     /// Tick period of the loop, ns.
     pub fn tick_period_ns(&self) -> u64 {
         with_exec!(&self.exec, e => e.params().tick_period_ns)
+    }
+
+    /// The accepted planned trajectory in force (start ns, control points ENU m, knot span s);
+    /// see [`crate::executive::Executive::active_spline`].
+    pub fn active_spline(&self) -> Option<(u64, &[Vec3], f64)> {
+        self.exec.active_spline()
+    }
+
+    /// The reference in force (`None` before the first).
+    pub fn reference(&self) -> Option<&Reference> {
+        self.exec.reference()
+    }
+
+    /// Logs what the last tick changed beyond its setpoint: a reference taken in, an accepted
+    /// trajectory (`reference_polyline`, `active_trajectory`; the same records as `fly`'s).
+    /// No allocation.
+    pub fn log_plan_records(&mut self, sink: &crate::ulog::logger::LogSink, timestamp_us: u64) {
+        if let Some(out) = &self.last_output {
+            crate::ulog::tick::push_plan_records(
+                sink,
+                timestamp_us,
+                &self.exec,
+                &mut self.logged_reference_seq,
+                out,
+            );
+        }
     }
 
     /// The last tick's output.

@@ -82,6 +82,83 @@ fn fly_takes_off_follows_and_lands_on_threads() {
         .expect("log dir")
         .collect();
     assert_eq!(logs.len(), 1, "one ULog written");
+    let log = logs[0].as_ref().expect("entry").path();
+    check_plan_records(&log);
+}
+
+/// pyulog (the independent parser) finds the reference as taken in and the accepted trajectories,
+/// and the last trajectory's control points end at the reference's end.
+fn check_plan_records(log: &std::path::Path) {
+    let py = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    if !py.exists() {
+        println!(
+            "SKIP pyulog check: {} not found (run scripts/setup)",
+            py.display()
+        );
+        return;
+    }
+    let script = r#"
+import json, sys
+from pyulog import ULog
+u = ULog(sys.argv[1])
+d = {x.name: x.data for x in u.data_list}
+r = d['reference_polyline']
+t = d['active_trajectory']
+n = int(r['count'][0])
+last = len(t['timestamp']) - 1
+ids = [int(i) for i in t['trajectory_id']]
+# chunks of the last trajectory, in order
+rows = [k for k in range(len(ids)) if ids[k] == ids[-1]]
+pts = []
+for k in rows:
+    for j in range(int(t['count'][k])):
+        pts.append([float(t['%s_enu_m[%d]' % (a, j)][k]) for a in 'xyz'])
+print(json.dumps({
+    'ref_chunks': len(r['timestamp']),
+    'ref': [[float(r['%s_enu_m[%d]' % (a, j)][0]) for a in 'xyz'] for j in range(n)],
+    'traj_chunks': len(t['timestamp']),
+    'distinct_ids': len(set(ids)),
+    'total_points': int(t['total_points'][last]),
+    'knot_s': float(t['knot_interval_s'][last]),
+    'last_pts': pts,
+}))
+"#;
+    let out = std::process::Command::new(&py)
+        .arg("-c")
+        .arg(script)
+        .arg(log)
+        .output()
+        .expect("python");
+    assert!(
+        out.status.success(),
+        "pyulog: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["ref_chunks"], 1, "one reference taken in: {v}");
+    let r = v["ref"].as_array().expect("ref");
+    assert_eq!(r.len(), 7, "{v}");
+    for (i, p) in r.iter().enumerate() {
+        assert!(
+            (p[0].as_f64().unwrap() - 0.5 * i as f64).abs() < 1e-6,
+            "{v}"
+        );
+        assert!((p[2].as_f64().unwrap() - 1.0).abs() < 1e-6, "{v}");
+    }
+    assert!(
+        v["distinct_ids"].as_u64().unwrap() > 1,
+        "replans logged: {v}"
+    );
+    assert!(v["knot_s"].as_f64().unwrap() > 0.0, "{v}");
+    let pts = v["last_pts"].as_array().expect("pts");
+    assert_eq!(pts.len() as u64, v["total_points"].as_u64().unwrap(), "{v}");
+    let end = pts.last().expect("points");
+    let d = ((end[0].as_f64().unwrap() - 3.0).powi(2) + (end[2].as_f64().unwrap() - 1.0).powi(2))
+        .sqrt();
+    assert!(
+        d < 0.3,
+        "last trajectory ends at the reference end: {end:?}"
+    );
 }
 
 #[test]

@@ -320,6 +320,7 @@ impl SimRun {
             tick::push_replan_timing(sink, now_us, r);
         }
         tick::push_setpoint_and_event(sink, now_us, out, true);
+        self.stack.log_plan_records(sink, now_us);
     }
 
     /// Simulated time since the start, s.

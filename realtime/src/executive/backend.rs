@@ -59,6 +59,11 @@ pub trait PlanBackend {
     fn sample(&self, traj: &Self::Trajectory, t_s: f64) -> MotionSample;
     /// Duration of `traj`, s.
     fn duration_s(&self, traj: &Self::Trajectory) -> f64;
+    /// The B-spline behind `traj` for the flight log: (control points ENU m, knot span s).
+    /// `None` for a backend whose trajectories are not B-splines (nothing is logged then).
+    fn spline<'t>(&self, _traj: &'t Self::Trajectory) -> Option<(&'t [Vec3], f64)> {
+        None
+    }
 }
 
 /// The `--no-planner` ablation: straight segments through the reference waypoints (from the
@@ -344,6 +349,10 @@ impl PlanBackend for PlannerBackend {
 
     fn duration_s(&self, traj: &planner::Trajectory) -> f64 {
         traj.duration_s()
+    }
+
+    fn spline<'t>(&self, traj: &'t planner::Trajectory) -> Option<(&'t [Vec3], f64)> {
+        Some((traj.control_points(), traj.dt_s()))
     }
 }
 

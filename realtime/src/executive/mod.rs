@@ -356,6 +356,19 @@ impl<B: PlanBackend> Executive<B> {
         self.start_p_enu_m
     }
 
+    /// The accepted planned trajectory in force, for the flight log: (start on the executive
+    /// clock ns, control points ENU m, knot span s). `None` while a closed-form motion (take-off,
+    /// brake, hold) is active or when the backend's trajectories are not B-splines.
+    pub fn active_spline(&self) -> Option<(u64, &[Vec3], f64)> {
+        match self.active? {
+            Active::Planned { t0_ns } => self
+                .backend
+                .spline(&self.active_traj)
+                .map(|(cps, dt)| (t0_ns, cps, dt)),
+            Active::Motion { .. } => None,
+        }
+    }
+
     fn sample_active(&self, now_ns: u64) -> Option<MotionSample> {
         match self.active? {
             Active::Motion { motion, t0_ns } => {

@@ -240,6 +240,7 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
     let (mut seen, mut land_seq, mut tick_seq, mut lateness_misses) = (0u64, 0u64, 0u64, 0u64);
     let mut pending_use: Option<(u64, u64)> = None;
     let mut last_state_stamp = 0u64;
+    let mut logged_reference_seq = None;
     let mut final_since: Option<u64> = None;
     let mut land_requested = false;
     let period = sh.tick_period_ns;
@@ -333,6 +334,13 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
                 crate::ulog::tick::push_vehicle_state(sink, &s);
             }
             crate::ulog::tick::push_setpoint_and_event(sink, ts, &out, tick_seq % 2 == 0);
+            crate::ulog::tick::push_plan_records(
+                sink,
+                ts,
+                &p.exec,
+                &mut logged_reference_seq,
+                &out,
+            );
         }
         let c = p.exec.counters();
         sh.status.publish(StatusSnapshot {

@@ -2,7 +2,10 @@
 //! the lockstep [`crate::stack::Stack`] used by `hil`). Allocation-free: fixed-size records.
 
 use super::logger::LogSink;
-use super::{FailsafeRec, Record, SetpointRec, TimingRec, VehicleStateRec};
+use super::{
+    FailsafeRec, PolylineRec, Record, SetpointRec, TimingRec, TrajectoryRec, VehicleStateRec,
+    POLY_MAX_POINTS, TRAJ_MAX_POINTS,
+};
 use crate::executive::backend::PlanResult;
 use crate::executive::{ReplanReport, TickOutput, VehicleSnapshot};
 use crate::stats::Stage;
@@ -52,5 +55,79 @@ pub fn push_setpoint_and_event(sink: &LogSink, timestamp_us: u64, out: &TickOutp
             timestamp_us,
             event,
         }));
+    }
+}
+
+/// The accepted trajectory `trajectory_id` (uniform cubic B-spline begun at `t_start_us` with
+/// knot span `knot_interval_s`) as `active_trajectory` chunks of [`TRAJ_MAX_POINTS`] control
+/// points. Converts chunk by chunk on the stack: no allocation.
+pub fn push_trajectory(
+    sink: &LogSink,
+    timestamp_us: u64,
+    trajectory_id: u32,
+    t_start_us: u64,
+    knot_interval_s: f64,
+    control_points_enu_m: &[Vec3],
+) {
+    let pts = &control_points_enu_m[..control_points_enu_m.len().min(u16::MAX as usize)];
+    for (k, c) in pts.chunks(TRAJ_MAX_POINTS).enumerate() {
+        let mut p = [[0.0f32; 3]; TRAJ_MAX_POINTS];
+        for (d, v) in p.iter_mut().zip(c) {
+            *d = f3(v);
+        }
+        sink.push(Record::Trajectory(TrajectoryRec {
+            timestamp_us,
+            t_start_us,
+            trajectory_id,
+            knot_interval_s: knot_interval_s as f32,
+            total_points: pts.len() as u16,
+            offset: (k * TRAJ_MAX_POINTS) as u16,
+            count: c.len() as u8,
+            points_enu_m: p,
+        }));
+    }
+}
+
+/// A reference polyline taken in by the executive as `reference_polyline` chunks of
+/// [`POLY_MAX_POINTS`] points. No allocation.
+pub fn push_reference(sink: &LogSink, timestamp_us: u64, polyline_id: u32, points_enu_m: &[Vec3]) {
+    let pts = &points_enu_m[..points_enu_m.len().min(u16::MAX as usize)];
+    for (k, c) in pts.chunks(POLY_MAX_POINTS).enumerate() {
+        let mut p = [[0.0f32; 3]; POLY_MAX_POINTS];
+        for (d, v) in p.iter_mut().zip(c) {
+            *d = f3(v);
+        }
+        sink.push(Record::Polyline(PolylineRec {
+            timestamp_us,
+            polyline_id,
+            total_points: pts.len() as u16,
+            offset: (k * POLY_MAX_POINTS) as u16,
+            count: c.len() as u8,
+            points_enu_m: p,
+        }));
+    }
+}
+
+/// What the drivers log after a tick beyond the setpoint: the reference in force when it is not
+/// the one logged last (`logged_reference_seq`, updated), and the trajectory when the tick's
+/// replan was accepted. Both drivers call this, so `fly` and `sim` logs carry the same topics.
+pub(crate) fn push_plan_records(
+    sink: &LogSink,
+    timestamp_us: u64,
+    exec: &crate::stack::AnyExecutive,
+    logged_reference_seq: &mut Option<u64>,
+    out: &TickOutput,
+) {
+    if let Some(r) = exec.reference() {
+        if *logged_reference_seq != Some(r.seq) {
+            *logged_reference_seq = Some(r.seq);
+            push_reference(sink, timestamp_us, r.seq as u32, r.points());
+        }
+    }
+    if out.replan.is_some_and(|r| r.result == PlanResult::Accepted) {
+        if let Some((t0_ns, cps, dt)) = exec.active_spline() {
+            let id = exec.counters().replans_accepted as u32;
+            push_trajectory(sink, timestamp_us, id, t0_ns / 1000, dt, cps);
+        }
     }
 }
