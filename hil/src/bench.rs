@@ -210,16 +210,19 @@ pub fn bench_inference(n: usize) -> Result<Vec<Figure>, String> {
 
 /// The 100 Hz planner loop's wake-up lateness, tick and replan latency, idle and with a
 /// CPU-saturating thread on the other core (an inference stand-in); SCHED_FIFO and pinning when
-/// permitted. `n` ticks per case (at 100 Hz: n / 100 seconds).
+/// permitted; the loop sleeps with a spin guard of `spin_guard_us` (`loop.spin_guard_us`, 0 =
+/// plain sleeps). `n` ticks per case (at 100 Hz: n / 100 seconds).
 ///
 /// # Errors
 /// Never; kept fallible like the other benches.
-pub fn bench_loop(n: usize) -> Result<Vec<Figure>, String> {
+pub fn bench_loop(n: usize, spin_guard_us: f64) -> Result<Vec<Figure>, String> {
     let secs = (n as f64 / 100.0).clamp(2.0, 120.0);
+    let guard_ns = (spin_guard_us.max(0.0) * 1000.0) as u64;
     let mut out = Vec::new();
     for with_load in [false, true] {
-        let r = realtime::executive::bench::bench_loop(secs, with_load);
-        let tag = if with_load { "with load" } else { "idle" };
+        let r = realtime::executive::bench::bench_loop(secs, with_load, guard_ns);
+        let load = if with_load { "with load" } else { "idle" };
+        let tag = format!("{load}, spin guard {spin_guard_us:.0} us");
         let fig = |name: &str, s: &realtime::stats::Summary| Figure {
             name: format!("{name}, {tag}"),
             unit: "us".into(),

@@ -2,16 +2,22 @@
 //! a CPU-saturating thread on the other core standing in for inference (hdrhistogram).
 //!
 //! `cargo bench -p realtime --bench loop_lateness` (LOOP_BENCH_S = measured seconds per case,
-//! default 20). Targets: p99.9 lateness <= 200 us; replan latency change <= 10 % under load.
+//! default 20; LOOP_SPIN_GUARD_US = the loop's spin guard, default 300 as in the deployment
+//! files, 0 = plain sleeps). Targets: p99.9 lateness <= 200 us; replan latency change <= 10 %
+//! under load.
 
 fn main() {
-    let secs: f64 = std::env::var("LOOP_BENCH_S")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(20.0);
-    let idle = realtime::executive::bench::bench_loop(secs, false);
+    let env = |k: &str, d: f64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(d)
+    };
+    let secs = env("LOOP_BENCH_S", 20.0);
+    let guard_ns = (env("LOOP_SPIN_GUARD_US", 300.0).max(0.0) * 1000.0) as u64;
+    let idle = realtime::executive::bench::bench_loop(secs, false, guard_ns);
     println!("{}", idle.table());
-    let load = realtime::executive::bench::bench_loop(secs, true);
+    let load = realtime::executive::bench::bench_loop(secs, true, guard_ns);
     println!("{}", load.table());
     for w in idle.warnings.iter().chain(&load.warnings) {
         println!("warning: {w}");

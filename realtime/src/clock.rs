@@ -95,6 +95,27 @@ impl MonotonicClock {
     }
 }
 
+impl MonotonicClock {
+    /// Like [`MonotonicClock::sleep_until_ns`], but sleeps only until `guard_ns` before the
+    /// deadline and busy-waits the rest (`spin_loop` hints). On a virtual machine or a CPU in a
+    /// deep idle state the wake-up from a timer can take hundreds of microseconds; a thread
+    /// already running when its deadline passes does not pay that. Costs up to `guard_ns` of CPU
+    /// per call (e.g. 300 us per 10 ms period = 3 % of the loop's core). `guard_ns = 0` is the
+    /// plain sleep.
+    pub fn sleep_until_spin_ns(&self, deadline_ns: u64, guard_ns: u64) {
+        if guard_ns == 0 {
+            return self.sleep_until_ns(deadline_ns);
+        }
+        let wake = deadline_ns.saturating_sub(guard_ns);
+        if monotonic_now_ns() < wake {
+            self.sleep_until_ns(wake);
+        }
+        while monotonic_now_ns() < deadline_ns {
+            std::hint::spin_loop();
+        }
+    }
+}
+
 impl Clock for MonotonicClock {
     fn now_ns(&self) -> u64 {
         monotonic_now_ns()

@@ -25,6 +25,11 @@ pub fn tick_period_ns(cfg: &Config) -> u64 {
     s_to_ns(1.0 / cfg.loop_.rate_hz)
 }
 
+/// `[loop].spin_guard_us` in ns (absent: 0, plain sleeps).
+pub fn spin_guard_ns(cfg: &Config) -> u64 {
+    (cfg.loop_.spin_guard_us.unwrap_or(0.0) * 1000.0) as u64
+}
+
 /// The executive's parameters: `[loop]` (rate, replan cadence and budget), `[planner]` (limits of
 /// the mission's own motions and of braking) and the mission.
 pub fn executive_params(cfg: &Config, mission: MissionParams) -> ExecutiveParams {

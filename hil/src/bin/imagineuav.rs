@@ -76,6 +76,10 @@ enum Command {
         /// Samples per figure.
         #[arg(long, default_value_t = 2000)]
         n: usize,
+        /// `loop` only: the planner loop sleeps until this long before each deadline and
+        /// busy-waits the rest (`loop.spin_guard_us` of the deployment files; 0 = plain sleeps).
+        #[arg(long, default_value_t = 300.0)]
+        spin_guard_us: f64,
     },
     /// Send an instruction to a running stack (`fly`) over its control socket.
     Instruct {
@@ -317,7 +321,7 @@ fn cmd_replay(logs: Vec<PathBuf>, json: bool, outputs: Option<PathBuf>) -> Resul
     Ok(())
 }
 
-fn cmd_bench(what: &str, json: bool, n: usize) -> Result<()> {
+fn cmd_bench(what: &str, json: bool, n: usize, spin_guard_us: f64) -> Result<()> {
     use hil::bench;
     let n = n.max(10);
     let all = what == "all";
@@ -338,7 +342,7 @@ fn cmd_bench(what: &str, json: bool, n: usize) -> Result<()> {
     run_one("replan", &|| bench::bench_replan(n))?;
     run_one("esdf", &|| bench::bench_esdf(n / 10))?;
     run_one("link", &|| bench::bench_link(n))?;
-    run_one("loop", &|| bench::bench_loop(n))?;
+    run_one("loop", &|| bench::bench_loop(n, spin_guard_us))?;
     run_one("inference", &|| bench::bench_inference(n / 100))?;
     if !ran {
         bail!(
@@ -423,7 +427,12 @@ fn run(cli: Cli) -> Result<()> {
             json,
             outputs,
         } => cmd_replay(logs, json, outputs),
-        Command::Bench { what, json, n } => cmd_bench(&what, json, n),
+        Command::Bench {
+            what,
+            json,
+            n,
+            spin_guard_us,
+        } => cmd_bench(&what, json, n, spin_guard_us),
         Command::Instruct { text, socket } => cmd_control(Request::Instruct { text }, socket),
         Command::Control { request, socket } => {
             let r = match request.as_str() {

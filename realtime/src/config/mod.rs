@@ -145,6 +145,9 @@ pub struct LoopSection {
     pub realtime_priority: u8,
     /// Pinned core (-1 = none).
     pub cpu_core: i32,
+    /// Sleep until this long before each tick's deadline, then busy-wait, us (absent: 0).
+    #[serde(default)]
+    pub spin_guard_us: Option<f64>,
 }
 
 /// `[planner]`: optimiser limits and weights.

@@ -197,6 +197,15 @@ pub const SCHEMA: &[Param] = &[
         true,
         "core the planner loop is pinned to (-1 = not pinned)",
     ),
+    p(
+        "loop.spin_guard_us",
+        Float,
+        "us",
+        0.0,
+        5000.0,
+        false,
+        "sleep until this long before each deadline, busy-wait the rest (0 = plain sleep)",
+    ),
     // planner
     p(
         "planner.v_max_mps",

@@ -50,6 +50,9 @@ pub struct LoopBenchReport {
     /// `/proc/stat`, all CPUs), ms; `None` where not readable. Lateness tails a guest's
     /// scheduler cannot prevent.
     pub steal_ms: Option<f64>,
+    /// The loop's spin guard (`loop.spin_guard_us`), us: it sleeps until this long before each
+    /// deadline and busy-waits the rest ([`crate::clock::MonotonicClock::sleep_until_spin_ns`]).
+    pub spin_guard_us: f64,
 }
 
 /// Total `steal` time of all CPUs from `/proc/stat`, in clock ticks.
@@ -80,9 +83,10 @@ impl LoopBenchReport {
             (None, None) => "normal scheduling, not pinned".to_string(),
         };
         format!(
-            "loop 100 Hz, {} ({} load threads), {sched}, {:.0} s, {} ticks, VM steal {}\n  lateness  p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>8.1} us\n  replan    p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>8.1} us  ({} replans, {} over budget)\n  tick      p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>8.1} us",
+            "loop 100 Hz, {} ({} load threads), {sched}, spin guard {:.0} us, {:.0} s, {} ticks, VM steal {}\n  lateness  p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>8.1} us\n  replan    p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>8.1} us  ({} replans, {} over budget)\n  tick      p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>8.1} us",
             if self.with_load { "with load" } else { "idle" },
             self.load_threads,
+            self.spin_guard_us,
             self.duration_s,
             self.ticks,
             self.steal_ms.map_or("n/a".to_string(), |ms| format!("{ms:.0} ms")),
@@ -155,8 +159,9 @@ fn load_thread(stop: Arc<AtomicBool>, core: usize) {
     std::hint::black_box(acc);
 }
 
-/// Runs the loop bench for `duration_s` (measured, after take-off), idle or `with_load`.
-pub fn bench_loop(duration_s: f64, with_load: bool) -> LoopBenchReport {
+/// Runs the loop bench for `duration_s` (measured, after take-off), idle or `with_load`, the
+/// loop sleeping with a spin guard of `spin_guard_ns` (0: plain absolute-deadline sleeps).
+pub fn bench_loop(duration_s: f64, with_load: bool, spin_guard_ns: u64) -> LoopBenchReport {
     let stop = Arc::new(AtomicBool::new(false));
     let cores = crate::sched::available_cores();
     let mut loads = Vec::new();
@@ -174,7 +179,7 @@ pub fn bench_loop(duration_s: f64, with_load: bool) -> LoopBenchReport {
         10.0
     };
     let steal0 = steal_ticks();
-    let h = std::thread::spawn(move || run_loop(duration_s));
+    let h = std::thread::spawn(move || run_loop(duration_s, spin_guard_ns));
     let mut report = match h.join() {
         Ok(r) => r,
         Err(_) => LoopBenchReport {
@@ -190,6 +195,7 @@ pub fn bench_loop(duration_s: f64, with_load: bool) -> LoopBenchReport {
             load_threads,
             warnings: vec!["the loop thread panicked".to_string()],
             steal_ms: None,
+            spin_guard_us: 0.0,
         },
     };
     report.steal_ms = steal0
@@ -204,7 +210,7 @@ pub fn bench_loop(duration_s: f64, with_load: bool) -> LoopBenchReport {
     report
 }
 
-fn run_loop(duration_s: f64) -> LoopBenchReport {
+fn run_loop(duration_s: f64, spin_guard_ns: u64) -> LoopBenchReport {
     let sched = crate::sched::make_realtime(80, 0);
     let clock = MonotonicClock::new();
     let period = 10_000_000u64;
@@ -251,7 +257,7 @@ fn run_loop(duration_s: f64) -> LoopBenchReport {
     let mut next = clock.now_ns() + period;
     let hard_end = t0 + ((duration_s + 30.0) * 1e9) as u64;
     loop {
-        clock.sleep_until_ns(next);
+        clock.sleep_until_spin_ns(next, spin_guard_ns);
         let wake = clock.now_ns();
         if wake > hard_end || measuring_since.is_some_and(|s| wake - s >= (duration_s * 1e9) as u64)
         {
@@ -318,5 +324,6 @@ fn run_loop(duration_s: f64) -> LoopBenchReport {
         load_threads: 0,
         warnings: sched.warnings,
         steal_ms: None,
+        spin_guard_us: spin_guard_ns as f64 / 1000.0,
     }
 }

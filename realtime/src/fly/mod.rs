@@ -230,6 +230,7 @@ struct LoopParts {
     cpu_core: i32,
     watch_inference: bool,
     deadline_slack_ns: u64,
+    spin_guard_ns: u64,
     hang_at_ns: Option<u64>,
 }
 
@@ -247,7 +248,7 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
     let mut last_out = None;
     let mut next = sh.clock.now_ns() + period;
     while !sh.stop.load(Ordering::Acquire) {
-        sh.clock.sleep_until_ns(next);
+        sh.clock.sleep_until_spin_ns(next, p.spin_guard_ns);
         let wake = sh.clock.now_ns();
         if p.hang_at_ns.is_some_and(|t| wake >= t) {
             // injected fault: hang until the run is stopped
@@ -467,6 +468,7 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
         cpu_core: cfg.loop_.cpu_core,
         watch_inference,
         deadline_slack_ns: 200_000,
+        spin_guard_ns: params::spin_guard_ns(cfg),
         hang_at_ns: opts
             .fault_hang_loop_after_s
             .map(|s| t_start + (s.max(0.0) * 1e9) as u64),
