@@ -218,6 +218,15 @@ pub struct InferenceSection {
     /// Allow fp16.
     #[serde(default)]
     pub fp16: bool,
+    /// Sizes the models are checked against: `imagineuav` (default), `bench`, `test_small`.
+    #[serde(default)]
+    pub contract: Option<String>,
+    /// Camera frames o_t as binary PPM/PGM files, in name order (until a camera driver lands).
+    #[serde(default)]
+    pub frame_dir: Option<PathBuf>,
+    /// While an instruction is in force, a new imagination from the newest frame this often, s.
+    #[serde(default)]
+    pub reimagine_period_s: Option<f64>,
 }
 
 /// `[failsafe]`: staleness limits.

@@ -425,6 +425,33 @@ pub const SCHEMA: &[Param] = &[
         false,
         "allow fp16 engines (TensorRT)",
     ),
+    p(
+        "inference.contract",
+        Str,
+        "",
+        0.0,
+        0.0,
+        false,
+        "model sizes checked at load: imagineuav (default), bench, test_small",
+    ),
+    p(
+        "inference.frame_dir",
+        Str,
+        "",
+        0.0,
+        0.0,
+        false,
+        "camera frames o_t as PPM/PGM files in name order (until a camera driver lands)",
+    ),
+    p(
+        "inference.reimagine_period_s",
+        Float,
+        "s",
+        0.1,
+        600.0,
+        false,
+        "while an instruction is in force, imagine again from the newest frame this often (default 2)",
+    ),
     // failsafe
     p(
         "failsafe.odometry_stale_s",

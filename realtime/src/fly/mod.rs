@@ -6,7 +6,8 @@
 //! | `planner` | SCHED_FIFO `[loop].realtime_priority`, pinned to `[loop].cpu_core` (when permitted) | sleeps to absolute deadlines (`clock_nanosleep`), measures its lateness, reads the state/reference/map slots, runs [`crate::executive::Executive::tick`], publishes the setpoint |
 //! | `link` | SCHED_FIFO one below the loop (when the loop has a priority and it is permitted) | owns the MAVLink link and the OFFBOARD protocol; publishes telemetry into the state slot; forwards the loop's setpoints — it never makes one up, so a hung loop stops the stream and PX4's COM_OF_LOSS_T trips; its heartbeat reports CRITICAL when the loop stalled or a failsafe holds |
 //! | `mapping` | normal | point clouds from a [`PointCloudSource`] into the triple-buffered map (none by default) |
-//! | `inference` | nice 19 | polylines from a [`ReferenceSource`] into the reference mailbox, newest wins; beats the inference heartbeat |
+//! | `inference` | nice 19 | polylines from a [`ReferenceSource`] into the reference mailbox, newest wins; beats the inference heartbeat. Or, with `[inference] enabled` and no other source, the ONNX inference worker (nice +10, [`imagine::Imagination`]) |
+//! | `imagination` | normal | with the inference worker: keeps the control socket's instruction in force and submits (newest camera frame, instruction, pose) every `inference.reimagine_period_s` ([`imagine`]) |
 //! | `logger` | normal | the ULog flight log ([`crate::ulog::logger::FlightLogger`]) |
 //! | `control` | normal | the Unix-socket control interface ([`crate::control::ControlServer`]) |
 //!
@@ -34,6 +35,8 @@ use planner::Vec3;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
+
+pub mod imagine;
 
 /// A source of reference polylines (the inference worker, or recorded imagination).
 pub trait ReferenceSource: Send {
@@ -98,6 +101,11 @@ pub struct FlyOptions {
     /// built with [`crate::reference::WorkerClock`] over a [`MonotonicClock`]): the loop reads
     /// that mailbox and watches the worker's heartbeat. Takes precedence over `references`.
     pub inference: Option<InferenceLink>,
+    /// The inference worker with its frame source, fed with the control socket's instructions
+    /// (see [`imagine`]). `None` with `[inference] enabled` and no `references`/`inference`:
+    /// built from the config by [`imagine::Imagination::from_config`]. Takes precedence over
+    /// `references` and `inference`.
+    pub imagination: Option<imagine::Imagination>,
     /// Write the ULog flight log.
     pub write_log: bool,
     /// Serve the control socket.
@@ -115,6 +123,7 @@ impl Default for FlyOptions {
             mission: MissionParams::default(),
             references: None,
             inference: None,
+            imagination: None,
             point_clouds: None,
             max_duration_s: None,
             link_url: None,
@@ -149,6 +158,9 @@ pub enum FlyError {
     /// A thread could not be started or panicked.
     #[error("thread {0}: {1}")]
     Thread(&'static str, String),
+    /// The imagination (inference worker, models, frames) could not be set up.
+    #[error("imagination: {0}")]
+    Imagination(#[from] imagine::ImaginationError),
 }
 
 mod link;
@@ -199,6 +211,10 @@ struct Shared {
     inference_beat_ns: AtomicU64,
     worker_stats: Option<Arc<inference::worker::WorkerStats>>,
     tick_period_ns: u64,
+    /// Instructions from the control socket to the `imagination` thread (`None`: no worker).
+    instruct_tx: Option<crossbeam::channel::Sender<(u64, String)>>,
+    /// Id of the instruction last submitted for imagination (0: none).
+    instruction_id: AtomicU64,
 }
 
 fn spawn<T: Send + 'static>(
@@ -273,7 +289,18 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
                 match cmd {
                     ControlCommand::Land => land_requested = true,
                     ControlCommand::Hold => crate::stack::exec_hold(&mut p.exec, wake),
-                    ControlCommand::Instruct { .. } => {}
+                    ControlCommand::Instruct { id, text } => match &sh.instruct_tx {
+                        // hands the text on without waiting; a full queue drops it (logged)
+                        Some(tx) => {
+                            if tx.try_send((id, text)).is_err() {
+                                tracing::warn!(id, "instruction dropped: imagination busy");
+                            }
+                        }
+                        None => tracing::warn!(
+                            id,
+                            "instruction ignored: no inference worker ([inference] enabled = false)"
+                        ),
+                    },
                 }
             }
         }
@@ -360,7 +387,7 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
             replans: c.replans,
             budget_misses: c.deadline_misses,
             polylines_received: c.references,
-            instruction_id: 0,
+            instruction_id: sh.instruction_id.load(Ordering::Acquire),
         });
         last_out = Some(out);
         latency.record_ns(Stage::Tick, sh.clock.now_ns().saturating_sub(wake));
@@ -419,7 +446,34 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     let link = Link::open(link_cfg).map_err(StackError::from)?;
     let (mut map_builder, map_view) =
         map_channel(params::map_config(cfg)).map_err(StackError::from)?;
-    let exec = AnyExecutive::build(cfg, opts.no_planner, opts.mission, dyn_clock, t_start)?;
+    let exec = AnyExecutive::build(
+        cfg,
+        opts.no_planner,
+        opts.mission,
+        dyn_clock.clone(),
+        t_start,
+    )?;
+    let mut opts = opts;
+    if opts.imagination.is_none()
+        && opts.inference.is_none()
+        && opts.references.is_none()
+        && cfg.inference.enabled
+    {
+        opts.imagination = Some(imagine::Imagination::from_config(cfg, dyn_clock.clone())?);
+    }
+    let (instruct_tx, instruct_rx) = match &opts.imagination {
+        Some(_) => {
+            let (tx, rx) = crossbeam::channel::bounded(4);
+            (Some(tx), Some(rx))
+        }
+        None => (None, None),
+    };
+    if let Some(im) = &opts.imagination {
+        opts.inference = Some(InferenceLink {
+            mailbox: im.mailbox.clone(),
+            stats: im.handle.stats().clone(),
+        });
+    }
     let sh = Arc::new(Shared {
         stop: AtomicBool::new(false),
         clock,
@@ -439,6 +493,8 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
         inference_beat_ns: AtomicU64::new(0),
         worker_stats: opts.inference.as_ref().map(|i| i.stats.clone()),
         tick_period_ns: params::tick_period_ns(cfg),
+        instruct_tx,
+        instruction_id: AtomicU64::new(0),
     });
     let (logger, sink) = if opts.write_log {
         let (l, s) = FlightLogger::start(LoggerConfig::from_config(cfg, us(t_start))?)?;
@@ -517,6 +573,23 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
         }
         None => None,
     };
+    let imagination = match (opts.imagination, instruct_rx) {
+        (Some(im), Some(rx)) => {
+            let s = sh.clone();
+            Some(spawn("imagination", move || {
+                let imagine::Imagination {
+                    handle,
+                    mut frames,
+                    period_ns,
+                    ..
+                } = im;
+                let n = imagine::run_requester(&s, &rx, &mut *frames, &handle, period_ns);
+                handle.shutdown();
+                n
+            })?)
+        }
+        _ => None,
+    };
     let deadline = opts
         .max_duration_s
         .map(|d| t_start + (d.max(0.0) * 1e9) as u64);
@@ -544,6 +617,12 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
             h.join()
                 .map_err(|_| FlyError::Thread("inference", "panicked".into()))?;
         }
+    }
+    if let Some(h) = imagination {
+        let n = h
+            .join()
+            .map_err(|_| FlyError::Thread("imagination", "panicked".into()))?;
+        tracing::info!("imagination requests submitted: {n}");
     }
     if let Some(c) = control {
         c.shutdown();
