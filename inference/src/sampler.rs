@@ -10,8 +10,10 @@
 //! The noise is our own xoshiro256** seeded through splitmix64, with normals from a 128-layer
 //! ziggurat (Marsaglia & Tsang 2000; the layer index and the value come from disjoint bits of one
 //! 64-bit draw), so the same seed gives bit-identical noise on every machine and every crate
-//! version. The ziggurat is exact (rejection, not an approximation) and ~4x faster than
-//! Box-Muller: the noise for the 81 920-value latent is part of every run's overhead.
+//! version. The ziggurat is exact (rejection, not an approximation) and avoids Box-Muller's
+//! logarithm, square root and sine/cosine per pair: the noise for the 81 920-value bench latent
+//! takes 0.34 ms (AMD EPYC VM) where Box-Muller took 1.15 ms (Xeon VM); it is part of every run's
+//! overhead.
 
 use crate::error::{InferenceError, Result};
 
