@@ -17,7 +17,7 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 
-use crossbeam::channel::{Receiver, RecvTimeoutError};
+use crossbeam::channel::{Receiver, TryRecvError};
 use inference::frames::{Frame256, FrameSource, PnmSequence};
 use inference::pipeline::{ModelPaths, Pipeline, PipelineConfig};
 use inference::polyline::Pose;
@@ -183,14 +183,16 @@ pub(super) fn run_requester(
     let mut submitted = 0u64;
     let mut warned = false;
     while !sh.stop.load(Ordering::Acquire) {
-        match instructions.recv_timeout(Duration::from_millis(20)) {
+        // polled, never waited on: a receiver parked in the channel would make the planner
+        // loop's `try_send` take the channel's waker lock, held by this lower-priority thread
+        match instructions.try_recv() {
             Ok(i) => {
                 tracing::info!(id = i.0, "instruction: {}", i.1);
                 active = Some(i);
                 next_submit_ns = 0;
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+            Err(TryRecvError::Empty) => std::thread::sleep(Duration::from_millis(20)),
+            Err(TryRecvError::Disconnected) => break,
         }
         let Some((id, text)) = &active else { continue };
         let now = sh.clock.now_ns();
