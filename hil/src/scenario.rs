@@ -150,6 +150,12 @@ pub enum ImaginationSpec {
     Inference {
         /// Model folder (relative to the workspace root).
         model_dir: PathBuf,
+        /// Sizes the models are checked against: `test_small` (default), `bench`, `imagineuav`.
+        #[serde(default)]
+        contract: Option<String>,
+        /// Imagine again from a new camera frame this often, s (default 2).
+        #[serde(default)]
+        reimagine_period_s: Option<f64>,
     },
 }
 

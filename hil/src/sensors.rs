@@ -207,6 +207,53 @@ pub fn to_point(p: &Vector3<f64>) -> Point3<f64> {
     Point3::from(*p)
 }
 
+/// The simulated camera behind [`inference::frames::FrameSource`], the trait the inference side
+/// takes its o_t from (as from image files): [`SimCameraSource::capture`] sets the pose of the
+/// next frame, [`inference::frames::FrameSource::next_frame`] renders it (256 x 256 RGB) and
+/// returns `None` until the next capture.
+#[derive(Debug, Clone)]
+pub struct SimCameraSource<W> {
+    /// The camera model.
+    pub camera: Camera,
+    world: W,
+    pose: Option<(Isometry3<f64>, u64)>,
+    index: u64,
+}
+
+impl<W: RayCaster> SimCameraSource<W> {
+    /// A camera looking into `world`.
+    pub fn new(camera: Camera, world: W) -> SimCameraSource<W> {
+        SimCameraSource {
+            camera,
+            world,
+            pose: None,
+            index: 0,
+        }
+    }
+
+    /// The next frame is taken from `body_pose` (world ENU, body FLU) at `stamp_ns`.
+    pub fn capture(&mut self, body_pose: Isometry3<f64>, stamp_ns: u64) {
+        self.pose = Some((body_pose, stamp_ns));
+    }
+}
+
+impl<W: RayCaster> inference::frames::FrameSource for SimCameraSource<W> {
+    fn next_frame(
+        &mut self,
+        out: &mut inference::frames::Frame256,
+    ) -> Result<Option<inference::frames::FrameMeta>, inference::frames::FrameError> {
+        let Some((pose, stamp_ns)) = self.pose.take() else {
+            return Ok(None);
+        };
+        self.camera.render(&self.world, &pose, &mut out.rgb[..]);
+        self.index += 1;
+        Ok(Some(inference::frames::FrameMeta {
+            stamp_ns,
+            index: self.index - 1,
+        }))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -235,6 +282,33 @@ mod tests {
         );
         // only rays pointing forward within range hit: half the azimuths at most
         assert!(pts.len() <= 72 * 4 / 2 + 4);
+    }
+
+    #[test]
+    fn camera_source_renders_once_per_capture() {
+        use inference::frames::{Frame256, FrameSource};
+        let mut src = SimCameraSource::new(Camera::default(), Wall);
+        let mut f = Frame256::black();
+        assert_eq!(
+            src.next_frame(&mut f).unwrap(),
+            None,
+            "nothing captured yet"
+        );
+        src.capture(Isometry3::identity(), 42);
+        let meta = src.next_frame(&mut f).unwrap().expect("a frame");
+        assert_eq!((meta.stamp_ns, meta.index), (42, 0));
+        let mut direct = vec![0u8; FRAME_SIZE * FRAME_SIZE * 3];
+        Camera::default().render(&Wall, &Isometry3::identity(), &mut direct);
+        assert_eq!(
+            &f.rgb[..],
+            &direct[..],
+            "the frame is the camera's rendering"
+        );
+        assert_eq!(
+            src.next_frame(&mut f).unwrap(),
+            None,
+            "one frame per capture"
+        );
     }
 
     #[test]

@@ -27,6 +27,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+mod imagine;
 mod pty;
 mod result;
 use pty::PtyPair;
@@ -167,6 +168,7 @@ pub struct SimRun {
     trace: FlightTrace,
     follow_end_s: Option<f64>,
     log: Option<(FlightLogger, LogSink)>,
+    imagination: Option<imagine::SimImagination>,
     last_state_ns: u64,
     // kept alive for the flight (killed on drop)
     _pty: Option<PtyPair>,
@@ -190,12 +192,8 @@ impl SimRun {
         let yaw0 = scn.start.yaw_deg.to_radians();
         let reference_world: Vec<Vector3<f64>> = match &scn.imagination {
             ImaginationSpec::Polyline { .. } => imagined_polyline(scn).unwrap_or_default(),
-            ImaginationSpec::Inference { .. } => {
-                return Err(SimError::Scenario(format!(
-                    "scenario {}: the inference imagination source is not supported by the lockstep driver",
-                    scn.name
-                )))
-            }
+            // imagined in flight from the simulated camera (see `imagine`)
+            ImaginationSpec::Inference { .. } => Vec::new(),
         };
         // the stack flies in PX4's local frame, whose origin is the start position
         let reference_local: Vec<Vector3<f64>> =
@@ -218,10 +216,11 @@ impl SimRun {
                 Some(p) => format!("serial:{}:921600", p.dir.join("stack").display()),
                 None => "udpin:127.0.0.1:0".into(),
             }),
-            watch_inference: opts.watch_inference,
+            watch_inference: opts.watch_inference
+                || matches!(scn.imagination, ImaginationSpec::Inference { .. }),
             autostart: true,
         };
-        let mut stack = Stack::new(&cfg, clock_dyn, stack_opts)?;
+        let mut stack = Stack::new(&cfg, clock_dyn.clone(), stack_opts)?;
         // replan budgets and latency histograms on the real clock (the simulated clock stands
         // still within a step)
         stack.set_timing_clock(Arc::new(realtime::clock::MonotonicClock::new()));
@@ -242,9 +241,29 @@ impl SimRun {
             }
         }
         .map_err(|e| SimError::Px4(e.to_string()))?;
-        stack.set_reference(&reference_local).map_err(|e| {
-            SimError::Scenario(format!("scenario {}: reference refused: {e}", scn.name))
-        })?;
+        let imagination = match &scn.imagination {
+            ImaginationSpec::Inference {
+                model_dir,
+                contract,
+                reimagine_period_s,
+            } => Some(imagine::SimImagination::start(
+                &scn.name,
+                model_dir,
+                contract.as_deref(),
+                *reimagine_period_s,
+                &scn.instruction,
+                &world,
+                stack.reference_mailbox(),
+                stack.inference_heartbeat(),
+                clock_dyn.clone(),
+            )?),
+            ImaginationSpec::Polyline { .. } => {
+                stack.set_reference(&reference_local).map_err(|e| {
+                    SimError::Scenario(format!("scenario {}: reference refused: {e}", scn.name))
+                })?;
+                None
+            }
+        };
         let tick_ns = stack.tick_period_ns();
         let dt_s = tick_ns as f64 * 1e-9;
         let log = match &opts.flight_log {
@@ -298,6 +317,7 @@ impl SimRun {
             },
             follow_end_s: None,
             log,
+            imagination,
             last_state_ns: 0,
             _pty: pty,
             wall_start: std::time::Instant::now(),
@@ -433,6 +453,15 @@ impl SimRun {
             self.stack
                 .push_point_cloud(&self.cloud_local, p_world - self.start);
         }
+        if let Some(im) = &mut self.imagination {
+            let phase = self.stack.status().phase;
+            let airborne = !matches!(phase, Phase::WaitingOffboard | Phase::Takeoff);
+            let pose = Isometry3::from_parts(
+                Translation3::from(p_world),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_enu),
+            );
+            im.step(t, self.clock.now_ns(), airborne, &pose, &self.start);
+        }
         if ctl.run_stack {
             self.stack.step();
             self.log_step();
@@ -481,14 +510,27 @@ impl SimRun {
             opts,
             stack,
             world,
-            trace,
+            mut trace,
             follow_end_s,
             start,
             yaw0,
             log,
             clock,
+            imagination,
             ..
         } = self;
+        if let Some(im) = &imagination {
+            // the metrics compare the flight with the last imagined polyline (world frame)
+            if let Some(r) = stack.reference() {
+                trace.reference_enu_m = r.points().iter().map(|p| p + start).collect();
+            }
+            tracing::info!(
+                "imagination: {} requests, {} polylines published",
+                im.submitted,
+                im.published()
+            );
+        }
+        drop(imagination);
         let sim_time_s = trace.t_s.last().copied().unwrap_or(0.0);
         let summary = stack.finish();
         if let Some((logger, sink)) = log {
