@@ -141,18 +141,5 @@ fn transpose_and_check_17_frames_256(b: divan::Bencher) {
     let (f, plane) = (17usize, 256 * 256);
     let src = vec![0.5f32; 3 * f * plane];
     let mut dst = vec![0.0f32; 3 * f * plane];
-    b.bench_local(|| {
-        let mut finite = true;
-        for c in 0..3 {
-            for k in 0..f {
-                let s = &src[(c * f + k) * plane..(c * f + k + 1) * plane];
-                let d = &mut dst[(k * 3 + c) * plane..(k * 3 + c + 1) * plane];
-                for (d, &v) in d.iter_mut().zip(s) {
-                    finite &= v.is_finite();
-                    *d = v;
-                }
-            }
-        }
-        finite
-    });
+    b.bench_local(|| inference::pipeline::clip_to_frame_major(&src, f, plane, &mut dst));
 }

@@ -26,8 +26,27 @@ use crate::polyline::{self, Polyline, PolylineLimits, Pose};
 use crate::runtime::Runtime;
 use crate::sampler::{self, NoiseRng, SamplerConfig};
 use crate::session::{load_model, ModelSession, SessionConfig};
-use crate::stage::{all_finite, data_mut, output, output_len_checked, zeros_f32, zeros_i64};
+use crate::stage::{data_mut, output, output_len_checked, zeros_f32, zeros_i64};
 use crate::tokenizer::{HashTokenizer, Tokenizer};
+
+/// The decoder's clip [3, F, S, S] (`src`, `frames` = F, `plane` = S x S) into frame-major
+/// [F, 3, S, S] (`dst`), one plane at a time, checking every value for NaN/Inf in the same pass
+/// (one read of the source; a separate check pass followed by a memcpy measured 30 % slower).
+/// Returns whether every value was finite (`dst` is complete either way).
+pub fn clip_to_frame_major(src: &[f32], frames: usize, plane: usize, dst: &mut [f32]) -> bool {
+    let mut finite = true;
+    for c in 0..3 {
+        for k in 0..frames {
+            let s = &src[(c * frames + k) * plane..(c * frames + k + 1) * plane];
+            let d = &mut dst[(k * 3 + c) * plane..(k * 3 + c + 1) * plane];
+            for (d, &v) in d.iter_mut().zip(s) {
+                finite &= v.is_finite();
+                *d = v;
+            }
+        }
+    }
+    finite
+}
 
 /// Where the five models are.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -507,17 +526,7 @@ impl Pipeline {
             .map_err(ort_err("vae_decoder"))?;
         let fr = output_len_checked(&outs, "vae_decoder", "frames", self.frames.len())?;
         let p = self.cfg.params;
-        let (f, plane) = (p.frames as usize, p.plane_len());
-        let mut finite = true;
-        for c in 0..3 {
-            for k in 0..f {
-                // one plane (S x S) at a time: checked while it is in cache, then memcpy
-                let src = &fr[(c * f + k) * plane..(c * f + k + 1) * plane];
-                finite &= all_finite(src);
-                self.frames[(k * 3 + c) * plane..(k * 3 + c + 1) * plane].copy_from_slice(src);
-            }
-        }
-        if !finite {
+        if !clip_to_frame_major(fr, p.frames as usize, p.plane_len(), &mut self.frames) {
             let index = fr.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(InferenceError::NonFinite {
                 model: "vae_decoder",

@@ -111,17 +111,17 @@ pub fn euler_step(x: &mut [f32], v: &[f32], dt: f64) {
     }
 }
 
-/// x <- x + dt v in place, in the same pass checking that every v is finite (a branch-free
-/// maximum of the magnitude bits, which vectorizes). Returns false when some v is NaN/Inf; `x` is
+/// x <- x + dt v in place, in the same pass checking that every v is finite (branch-free, so it
+/// vectorizes). Returns false when some v is NaN/Inf; `x` is
 /// then garbage and the run must be abandoned.
 pub fn euler_step_checked(x: &mut [f32], v: &[f32], dt: f64) -> bool {
     let dt = dt as f32;
-    let mut m = 0u32;
+    let mut finite = true;
     for (a, b) in x.iter_mut().zip(v) {
-        m = m.max(b.to_bits() & 0x7fff_ffff);
+        finite &= b.is_finite();
         *a += dt * b;
     }
-    m < 0x7f80_0000
+    finite
 }
 
 /// Deterministic normal noise (xoshiro256** + ziggurat).

@@ -67,12 +67,11 @@ pub(crate) fn output<'a>(
     Ok(data)
 }
 
-/// Whether every value is finite: a branch-free maximum of the magnitude bits per block of 256
-/// (the compiler vectorizes it; an early-exit `position` does not), stopping at the first bad
-/// block. NaN and infinity are exactly the values whose exponent bits are all ones.
+/// Whether every value is finite: a branch-free AND per block of 1024 (vectorized; an
+/// early-exit `position` is not), stopping at the first bad block.
 pub(crate) fn all_finite(data: &[f32]) -> bool {
-    data.chunks(256)
-        .all(|c| c.iter().fold(0u32, |m, v| m.max(v.to_bits() & 0x7fff_ffff)) < 0x7f80_0000)
+    data.chunks(1024)
+        .all(|c| c.iter().fold(true, |ok, v| ok & v.is_finite()))
 }
 
 #[cfg(test)]
