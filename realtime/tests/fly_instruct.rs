@@ -5,13 +5,12 @@
 
 mod stack_support;
 
-use firmware_io::Vec3;
 use inference::frames::{encode_ppm, Frame256};
 use realtime::control::{client_request, Request};
 use realtime::fly::{self, FlyOptions};
 use realtime::mission::MissionParams;
 use realtime::stats::Stage;
-use stack_support::{sim_config, FakePx4};
+use stack_support::{spawn_fake_px4, threaded_config};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -47,38 +46,14 @@ fn an_instruction_over_the_socket_becomes_a_flown_imagined_reference() {
         )
         .expect("frame");
     }
-    let mut cfg = sim_config();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .expect("probe")
-        .local_addr()
-        .expect("addr")
-        .port();
-    cfg.link.url = format!("udpin:127.0.0.1:{port}");
-    cfg.log.dir = dir.path().join("logs");
-    cfg.control.socket_path = dir.path().join("ctl.sock");
+    let (mut cfg, port) = threaded_config(dir.path());
     cfg.inference.enabled = true;
     cfg.inference.model_dir = Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/test"));
     cfg.inference.contract = Some("test_small".into());
     cfg.inference.frame_dir = Some(frames);
     cfg.inference.reimagine_period_s = Some(0.5);
     let stop = Arc::new(AtomicBool::new(false));
-    let s2 = stop.clone();
-    let px4 = std::thread::spawn(move || {
-        let mut px4 = FakePx4::new(
-            format!("127.0.0.1:{port}").parse().expect("addr"),
-            Vec3::zeros(),
-        );
-        let t0 = Instant::now();
-        let mut k = 0u32;
-        while !s2.load(Ordering::Acquire) {
-            k += 1;
-            px4.step(0.01);
-            let next = t0 + Duration::from_millis(10 * u64::from(k));
-            if let Some(d) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(d);
-            }
-        }
-    });
+    let px4 = spawn_fake_px4(port, stop.clone(), |_| {}, |_| ());
     let sock = cfg.control.socket_path.clone();
     let client = std::thread::spawn(move || {
         // wait for the socket, then instruct once airborne and watch the status

@@ -8,41 +8,21 @@ use firmware_io::Vec3;
 use realtime::fly::{self, FlyOptions, RecordedReferences};
 use realtime::mission::{MissionParams, Phase};
 use realtime::stats::Stage;
-use stack_support::{sim_config, FakePx4};
+use stack_support::{spawn_fake_px4, threaded_config};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 #[test]
 fn fly_takes_off_follows_and_lands_on_threads() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut cfg = sim_config();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .expect("probe")
-        .local_addr()
-        .expect("addr")
-        .port();
-    cfg.link.url = format!("udpin:127.0.0.1:{port}");
-    cfg.log.dir = dir.path().join("logs");
-    cfg.control.socket_path = dir.path().join("ctl.sock");
+    let (cfg, port) = threaded_config(dir.path());
     let stop = Arc::new(AtomicBool::new(false));
-    let s2 = stop.clone();
-    let px4 = std::thread::spawn(move || {
-        let mut px4 = FakePx4::new(
-            format!("127.0.0.1:{port}").parse().expect("addr"),
-            Vec3::zeros(),
-        );
-        let t0 = std::time::Instant::now();
-        let mut k = 0u32;
-        while !s2.load(Ordering::Acquire) {
-            k += 1;
-            px4.step(0.01);
-            let next = t0 + std::time::Duration::from_millis(10 * u64::from(k));
-            if let Some(d) = next.checked_duration_since(std::time::Instant::now()) {
-                std::thread::sleep(d);
-            }
-        }
-        (px4.p_enu_m, px4.armed, px4.setpoints_rx)
-    });
+    let px4 = spawn_fake_px4(
+        port,
+        stop.clone(),
+        |_| {},
+        |px4| (px4.p_enu_m, px4.armed, px4.setpoints_rx),
+    );
     let reference: Vec<Vec3> = (0..=6)
         .map(|i| Vec3::new(0.5 * i as f64, 0.0, 1.0))
         .collect();
@@ -164,35 +144,26 @@ print(json.dumps({
 #[test]
 fn a_hung_planner_loop_stops_the_stream_and_reports_critical() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut cfg = sim_config();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .expect("probe")
-        .local_addr()
-        .expect("addr")
-        .port();
-    cfg.link.url = format!("udpin:127.0.0.1:{port}");
-    cfg.log.dir = dir.path().join("logs");
-    cfg.control.socket_path = dir.path().join("ctl.sock");
+    let (cfg, port) = threaded_config(dir.path());
     let stop = Arc::new(AtomicBool::new(false));
-    let s2 = stop.clone();
-    let px4 = std::thread::spawn(move || {
-        let mut px4 = FakePx4::new(
-            format!("127.0.0.1:{port}").parse().expect("addr"),
-            Vec3::zeros(),
-        );
-        let t0 = std::time::Instant::now();
-        let (mut k, mut was_offboard) = (0u32, false);
-        while !s2.load(Ordering::Acquire) {
-            k += 1;
-            px4.step(0.01);
-            was_offboard |= px4.offboard();
-            let next = t0 + std::time::Duration::from_millis(10 * u64::from(k));
-            if let Some(d) = next.checked_duration_since(std::time::Instant::now()) {
-                std::thread::sleep(d);
+    let was = Arc::new(AtomicBool::new(false));
+    let was2 = was.clone();
+    let px4 = spawn_fake_px4(
+        port,
+        stop.clone(),
+        move |px4| {
+            if px4.offboard() {
+                was2.store(true, Ordering::Relaxed);
             }
-        }
-        (was_offboard, px4.offboard(), px4.onboard_state)
-    });
+        },
+        move |px4| {
+            (
+                was.load(Ordering::Relaxed),
+                px4.offboard(),
+                px4.onboard_state,
+            )
+        },
+    );
     let reference: Vec<Vec3> = (0..=40)
         .map(|i| Vec3::new(0.5 * i as f64, 0.0, 1.0))
         .collect();

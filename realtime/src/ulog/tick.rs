@@ -71,10 +71,6 @@ pub fn push_trajectory(
 ) {
     let pts = &control_points_enu_m[..control_points_enu_m.len().min(u16::MAX as usize)];
     for (k, c) in pts.chunks(TRAJ_MAX_POINTS).enumerate() {
-        let mut p = [[0.0f32; 3]; TRAJ_MAX_POINTS];
-        for (d, v) in p.iter_mut().zip(c) {
-            *d = f3(v);
-        }
         sink.push(Record::Trajectory(TrajectoryRec {
             timestamp_us,
             t_start_us,
@@ -83,9 +79,18 @@ pub fn push_trajectory(
             total_points: pts.len() as u16,
             offset: (k * TRAJ_MAX_POINTS) as u16,
             count: c.len() as u8,
-            points_enu_m: p,
+            points_enu_m: padded(c),
         }));
     }
+}
+
+/// The chunk as f32 points, zero-padded to `N` (on the stack).
+fn padded<const N: usize>(chunk: &[Vec3]) -> [[f32; 3]; N] {
+    let mut p = [[0.0f32; 3]; N];
+    for (d, v) in p.iter_mut().zip(chunk) {
+        *d = f3(v);
+    }
+    p
 }
 
 /// A reference polyline taken in by the executive as `reference_polyline` chunks of
@@ -93,17 +98,13 @@ pub fn push_trajectory(
 pub fn push_reference(sink: &LogSink, timestamp_us: u64, polyline_id: u32, points_enu_m: &[Vec3]) {
     let pts = &points_enu_m[..points_enu_m.len().min(u16::MAX as usize)];
     for (k, c) in pts.chunks(POLY_MAX_POINTS).enumerate() {
-        let mut p = [[0.0f32; 3]; POLY_MAX_POINTS];
-        for (d, v) in p.iter_mut().zip(c) {
-            *d = f3(v);
-        }
         sink.push(Record::Polyline(PolylineRec {
             timestamp_us,
             polyline_id,
             total_points: pts.len() as u16,
             offset: (k * POLY_MAX_POINTS) as u16,
             count: c.len() as u8,
-            points_enu_m: p,
+            points_enu_m: padded(c),
         }));
     }
 }

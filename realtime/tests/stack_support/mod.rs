@@ -216,6 +216,49 @@ pub fn sim_config() -> Config {
     cfg
 }
 
+/// The sim deployment for `fly::run` on threads: the link on a free loopback port (returned),
+/// the flight log under `dir/logs`, the control socket at `dir/ctl.sock`.
+pub fn threaded_config(dir: &std::path::Path) -> (Config, u16) {
+    let mut cfg = sim_config();
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .expect("probe")
+        .local_addr()
+        .expect("addr")
+        .port();
+    cfg.link.url = format!("udpin:127.0.0.1:{port}");
+    cfg.log.dir = dir.join("logs");
+    cfg.control.socket_path = dir.join("ctl.sock");
+    (cfg, port)
+}
+
+/// The stand-in on its own thread, stepped at 100 Hz of wall time until `stop`, talking to the
+/// stack on `port`; `each` runs after every step, `finish` makes the thread's result.
+pub fn spawn_fake_px4<T: Send + 'static>(
+    port: u16,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    mut each: impl FnMut(&FakePx4) + Send + 'static,
+    finish: impl FnOnce(FakePx4) -> T + Send + 'static,
+) -> std::thread::JoinHandle<T> {
+    std::thread::spawn(move || {
+        let mut px4 = FakePx4::new(
+            format!("127.0.0.1:{port}").parse().expect("addr"),
+            Vec3::zeros(),
+        );
+        let t0 = std::time::Instant::now();
+        let mut k = 0u32;
+        while !stop.load(std::sync::atomic::Ordering::Acquire) {
+            k += 1;
+            px4.step(0.01);
+            each(&px4);
+            let next = t0 + std::time::Duration::from_millis(10 * u64::from(k));
+            if let Some(d) = next.checked_duration_since(std::time::Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+        finish(px4)
+    })
+}
+
 /// A stepped pair: the clock, the stack and the fake.
 pub struct Rig {
     pub clock: SimClock,
