@@ -64,6 +64,12 @@ pub struct MissionParams {
     pub hover_at_end_s: f64,
     /// Land when the reference is done (the `sim` mission); otherwise hover until told.
     pub land_at_end: bool,
+    /// Geofence: highest point of a reference above the start position, m
+    /// (`failsafe.fence_max_altitude_m`; infinite: none).
+    pub fence_max_altitude_m: f64,
+    /// Geofence: farthest horizontal distance of a reference point from the start position, m
+    /// (`failsafe.fence_radius_m`; infinite: none).
+    pub fence_radius_m: f64,
 }
 
 impl Default for MissionParams {
@@ -74,6 +80,8 @@ impl Default for MissionParams {
             arrive_tolerance_m: 0.3,
             hover_at_end_s: 2.0,
             land_at_end: true,
+            fence_max_altitude_m: f64::INFINITY,
+            fence_radius_m: f64::INFINITY,
         }
     }
 }

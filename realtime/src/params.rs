@@ -41,7 +41,17 @@ pub fn executive_params(cfg: &Config, mission: MissionParams) -> ExecutiveParams
         a_max_mps2: cfg.planner.a_max_mps2,
         track_reset_m: 1.0,
         yaw_follow_speed_mps: 0.5,
-        mission,
+        mission: MissionParams {
+            fence_max_altitude_m: cfg
+                .failsafe
+                .fence_max_altitude_m
+                .unwrap_or(mission.fence_max_altitude_m),
+            fence_radius_m: cfg
+                .failsafe
+                .fence_radius_m
+                .unwrap_or(mission.fence_radius_m),
+            ..mission
+        },
     }
 }
 

@@ -79,6 +79,11 @@ impl Reference {
         })
     }
 
+    /// Keeps the first `n` points (at least one; no-op when `n` is not shorter).
+    pub fn truncate(&mut self, n: usize) {
+        self.len = self.len.min(n.max(1));
+    }
+
     /// A one-point reference at the origin: the initial value of buffers, never flown (the
     /// executive tracks whether it holds a real reference).
     pub fn placeholder() -> Reference {

@@ -99,6 +99,10 @@ fn fs_config() -> FailsafeConfig {
 
 impl World {
     fn new() -> World {
+        World::with_params(params())
+    }
+
+    fn with_params(params: ExecutiveParams) -> World {
         let clock = SimClock::new(1_000_000_000);
         let burn_ms = Arc::new(AtomicU32::new(0));
         let fail = Arc::new(AtomicU32::new(0));
@@ -112,7 +116,7 @@ impl World {
             fail: fail.clone(),
         };
         let exec = Executive::new(
-            params(),
+            params,
             fs_config(),
             backend,
             Arc::new(clock.clone()),
@@ -189,6 +193,42 @@ impl World {
             w.exec.failsafe_mode()
         );
     }
+}
+
+#[test]
+fn references_are_cut_at_the_geofence_and_refused_when_they_start_outside_it() {
+    let mut p = params();
+    p.mission.fence_max_altitude_m = 10.0;
+    p.mission.fence_radius_m = 20.0;
+    let mut w = World::with_params(p);
+    // an imagined climb to 30 m: cut after its last point at or below 10 m (z = 2, 4, .., 10)
+    let climb: Vec<Vec3> = (0..15)
+        .map(|i| Vec3::new(0.0, 0.0, 2.0 + 2.0 * i as f64))
+        .collect();
+    w.offer(&climb, 1);
+    let r = w.exec.reference().expect("taken");
+    assert_eq!(r.points().len(), 5);
+    assert!(r.points().iter().all(|q| q.z <= 10.0));
+    assert_eq!(w.exec.counters().references_fenced, 1);
+    let mut max_z = 0.0f64;
+    for _ in 0..2_000 {
+        w.tick();
+        max_z = max_z.max(w.p.z);
+    }
+    assert!(max_z <= 10.0 + 1e-6, "flew above the fence: {max_z} m");
+    assert!(max_z > 9.5, "flew the cut reference to its end: {max_z} m");
+    // horizontally: 0, 5, .., 45 m from home -> kept up to 20 m
+    let out: Vec<Vec3> = (0..10)
+        .map(|i| Vec3::new(5.0 * i as f64, 0.0, 2.0))
+        .collect();
+    w.offer(&out, 2);
+    let r = w.exec.reference().expect("taken");
+    assert_eq!((r.seq, r.points().len()), (2, 5));
+    // starting outside: refused, the reference in force stays
+    w.offer(&[Vec3::new(0.0, 0.0, 50.0), Vec3::new(1.0, 0.0, 50.0)], 3);
+    assert_eq!(w.exec.reference().expect("kept").seq, 2);
+    let c = w.exec.counters();
+    assert_eq!((c.references, c.references_fenced), (2, 3));
 }
 
 #[test]

@@ -239,6 +239,12 @@ pub struct FailsafeSection {
     pub reference_stale_s: f64,
     /// Inference dead after, s.
     pub inference_dead_s: f64,
+    /// Geofence for references: highest point above the start position, m (absent: none).
+    #[serde(default)]
+    pub fence_max_altitude_m: Option<f64>,
+    /// Geofence for references: horizontal radius around the start position, m (absent: none).
+    #[serde(default)]
+    pub fence_radius_m: Option<f64>,
 }
 
 /// `[log]`: the flight log.

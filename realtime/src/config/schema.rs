@@ -480,6 +480,24 @@ pub const SCHEMA: &[Param] = &[
         true,
         "no word from inference for this long = hold",
     ),
+    p(
+        "failsafe.fence_max_altitude_m",
+        Float,
+        "m",
+        0.5,
+        500.0,
+        false,
+        "references are cut where they rise above this height over the start (absent: no limit)",
+    ),
+    p(
+        "failsafe.fence_radius_m",
+        Float,
+        "m",
+        1.0,
+        10000.0,
+        false,
+        "references are cut where they leave this horizontal radius around the start (absent: no limit)",
+    ),
     // log
     p(
         "log.dir",

@@ -191,6 +191,8 @@ pub struct ExecCounters {
     pub replans_failed: u64,
     /// References taken in.
     pub references: u64,
+    /// References cut at the geofence (or refused: their first point was outside it).
+    pub references_fenced: u64,
     /// Ticks that sent no setpoint.
     pub ticks_not_commanding: u64,
     /// Failsafe mode changes.
@@ -309,9 +311,27 @@ impl<B: PlanBackend> Executive<B> {
     }
 
     /// Takes in a new reference (the driver copies it out of the mailbox); it is planned along
-    /// at the next tick.
+    /// at the next tick. The geofence (`MissionParams::fence_*`, around the start position, or
+    /// the origin before take-off) cuts it before its first point outside; one that starts
+    /// outside is refused and the reference in force stays. Both are counted in
+    /// `references_fenced`.
     pub fn offer_reference(&mut self, reference: &Reference, now_ns: u64) {
+        let m = &self.params.mission;
+        let home = self.start_p_enu_m.unwrap_or_else(Vec3::zeros);
+        let inside = |p: &Vec3| {
+            p.z - home.z <= m.fence_max_altitude_m
+                && (p.xy() - home.xy()).norm() <= m.fence_radius_m
+        };
+        let pts = reference.points();
+        let n = pts.iter().take_while(|p| inside(p)).count();
+        if n < pts.len() {
+            self.counters.references_fenced += 1;
+        }
+        if n == 0 {
+            return;
+        }
         self.reference = *reference;
+        self.reference.truncate(n);
         self.reference_received_ns = Some(now_ns);
         self.progress_reset = true;
         self.reference_new = true;
