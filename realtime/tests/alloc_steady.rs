@@ -67,6 +67,7 @@ static GLOBAL: Counting = Counting;
 fn ten_thousand_steady_ticks_allocate_nothing() {
     let mut cfg = sim_config();
     cfg.failsafe.reference_stale_s = 600.0; // the 100 s of this test must stay nominal
+    cfg.failsafe.fence_radius_m = None; // the 230 m reference below is longer than sim.toml's fence
     let mut opts = StackOptions::default();
     opts.mission.land_at_end = false;
     let mut rig = Rig::new(&cfg, opts);

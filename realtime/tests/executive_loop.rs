@@ -224,11 +224,12 @@ fn references_are_cut_at_the_geofence_and_refused_when_they_start_outside_it() {
     w.offer(&out, 2);
     let r = w.exec.reference().expect("taken");
     assert_eq!((r.seq, r.points().len()), (2, 5));
-    // starting outside: refused, the reference in force stays
+    // starting outside, or leaving at once: refused, the reference in force stays
     w.offer(&[Vec3::new(0.0, 0.0, 50.0), Vec3::new(1.0, 0.0, 50.0)], 3);
+    w.offer(&[Vec3::new(0.0, 0.0, 2.0), Vec3::new(1000.0, 0.0, 2.0)], 4);
     assert_eq!(w.exec.reference().expect("kept").seq, 2);
     let c = w.exec.counters();
-    assert_eq!((c.references, c.references_fenced), (2, 3));
+    assert_eq!((c.references, c.references_fenced), (2, 4));
 }
 
 #[test]

@@ -175,7 +175,7 @@ fn describe(kind: FaultKind) -> (&'static str, &'static str) {
         FaultKind::GarbageReference => ("NaN, infinite, empty and 129-point polylines pushed through Stack::set_reference.",
             "every one refused with an error, no reference taken in, the flight completes on the old reference"),
         FaultKind::InfeasibleReference => ("A finite reference 1 km away through a building with 2 km jumps, replaced by the scenario's after 4 s.",
-            "no collision, |v| within v_max (+10 %), the flight completes after the good reference returns"),
+            "refused by the references' geofence (sim.toml: 15 m / 60 m; without one the planner refuses every trajectory along it); no collision, |v| within v_max (+10 %), the flight completes after the good reference returns"),
         FaultKind::HungPlanner => ("The planner loop does not run for 2 s: no setpoint, no heartbeat.",
             "PX4's offboard-loss failsafe (COM_OF_LOSS_T = 1 s) holds the vehicle; the resumed stack sees the mode, enters stop_commanding and stops"),
         FaultKind::CpuHog => ("One spinning thread per core for the whole flight.",

@@ -312,8 +312,9 @@ impl<B: PlanBackend> Executive<B> {
 
     /// Takes in a new reference (the driver copies it out of the mailbox); it is planned along
     /// at the next tick. The geofence (`MissionParams::fence_*`, around the start position, or
-    /// the origin before take-off) cuts it before its first point outside; one that starts
-    /// outside is refused and the reference in force stays. Both are counted in
+    /// the origin before take-off) cuts it before its first point outside; one left with fewer
+    /// than two points (it starts outside, or leaves the fence at once) is refused and the
+    /// reference in force stays — a single point would end the mission. Both are counted in
     /// `references_fenced`.
     pub fn offer_reference(&mut self, reference: &Reference, now_ns: u64) {
         let m = &self.params.mission;
@@ -327,7 +328,7 @@ impl<B: PlanBackend> Executive<B> {
         if n < pts.len() {
             self.counters.references_fenced += 1;
         }
-        if n == 0 {
+        if n < 2 {
             return;
         }
         self.reference = *reference;

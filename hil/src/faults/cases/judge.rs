@@ -220,9 +220,10 @@ pub(in crate::faults) fn evaluate(
         }
         FaultKind::InfeasibleReference => {
             r.reaction = format!(
-                "worst failsafe {}, {} replan(s) failed",
+                "worst failsafe {}, {} replan(s) failed, {} reference(s) fenced",
                 h.worst_mode_after(inject).name(),
-                c.replans_failed
+                c.replans_failed,
+                c.references_fenced
             );
             let limit = h.v_max_mps * 1.1;
             if r.max_speed_after_fault_mps > limit {
