@@ -300,19 +300,22 @@ impl LocalMap {
     }
 
     /// Trilinear distance and gradient; see the module docs for the edge policy.
-    #[inline]
+    #[inline(always)]
     fn interpolate(&self, p: &Vec3) -> (f64, Vec3) {
         if !p.iter().all(|v| v.is_finite()) {
             return (-f64::from(self.cap_m), Vec3::zeros());
         }
-        let inv = 1.0 / self.cfg.resolution_m;
-        let o = self.origin();
+        let inv = self.inv_resolution;
         let mut i0 = [0usize; 3];
         let mut t = [0.0f64; 3];
         let mut live = [1.0f64; 3];
         for a in 0..3 {
-            let n_max = (self.dims[a] - 1) as f64;
-            let u = (p[a] - o[a]) * inv - 0.5;
+            // Integer conversions go through i64 throughout: usize <-> f64 casts need a
+            // multi-instruction fix-up on x86-64 (no unsigned conversion instruction).
+            let n_cells = self.dims[a] as i64;
+            let n_max = (n_cells - 1) as f64;
+            // Position in cell-centre coordinates of the window (cell g's centre at g).
+            let u = p[a] * inv - (self.origin_idx[a] as f64 + 0.5);
             let uc = if u <= 0.0 {
                 live[a] = 0.0;
                 0.0
@@ -322,17 +325,31 @@ impl LocalMap {
             } else {
                 u
             };
-            // dims >= 2, so the lower corner index is at most n - 2.
-            let f = uc.floor().min(n_max - 1.0);
+            // dims >= 2, so the lower corner index is at most n - 2. `uc` is in [0, n_max],
+            // so truncation is the floor (an integer cast: the baseline x86-64 target has no
+            // rounding instruction and `floor` would be a libm call).
+            let f = (uc as i64).min(n_cells - 2);
             i0[a] = f as usize;
-            t[a] = uc - f;
+            t[a] = uc - f as f64;
         }
         let [nx, ny, _] = self.dims;
         let base = i0[0] + nx * (i0[1] + ny * i0[2]);
         let (sy, sz) = (nx, nx * ny);
-        let g = |off: usize| f64::from(self.dist_m[base + off]);
-        let (v000, v100, v010, v110) = (g(0), g(1), g(sy), g(sy + 1));
-        let (v001, v101, v011, v111) = (g(sz), g(sz + 1), g(sz + sy), g(sz + sy + 1));
+        // The two z planes' 2 x 2 corners, each from one slice (two bounds checks, not eight).
+        let lo = &self.dist_m[base..base + sy + 2];
+        let hi = &self.dist_m[base + sz..base + sz + sy + 2];
+        let (v000, v100, v010, v110) = (
+            f64::from(lo[0]),
+            f64::from(lo[1]),
+            f64::from(lo[sy]),
+            f64::from(lo[sy + 1]),
+        );
+        let (v001, v101, v011, v111) = (
+            f64::from(hi[0]),
+            f64::from(hi[1]),
+            f64::from(hi[sy]),
+            f64::from(hi[sy + 1]),
+        );
         let lerp = |a: f64, b: f64, s: f64| a + (b - a) * s;
         let [tx, ty, tz] = t;
         let c00 = lerp(v000, v100, tx);

@@ -97,6 +97,8 @@ pub struct LocalMap {
     /// Distance reported where the field has no obstacle (or no free cell) at all (m).
     pub(crate) cap_m: f32,
     pub(crate) stale: bool,
+    /// `1 / resolution_m` (a division saved on every distance query).
+    pub(crate) inv_resolution: f64,
 }
 
 fn positive(field: &'static str, value: f64) -> Result<f64, MapError> {
@@ -157,6 +159,7 @@ impl LocalMap {
         let stamp = sphere_stamp(cfg.inflation_m / res);
         let extent_m = Vec3::new(nx as f64, ny as f64, nz as f64) * res;
         let mut map = LocalMap {
+            inv_resolution: 1.0 / res,
             cfg,
             dims,
             origin_idx: [0; 3],
