@@ -67,6 +67,57 @@ pub fn evaluate(cps: &[Vec3], dt_s: f64, t_s: f64) -> SplineState {
     evaluate_segment(&cps[k..k + 4], dt_s, u)
 }
 
+/// Positions of one spline sampled at non-decreasing (or any) times, with the power-basis
+/// coefficients of the current segment kept between calls: a sample in the same segment as the
+/// previous one costs a Horner evaluation (three multiply-adds per axis). Same clamping and
+/// degenerate cases as [`evaluate`]'s position.
+#[derive(Debug, Clone)]
+pub struct PositionSampler<'a> {
+    cps: &'a [Vec3],
+    inv_dt: f64,
+    segment: usize,
+    c: [Vec3; 4],
+}
+
+impl<'a> PositionSampler<'a> {
+    /// A sampler over `cps` with knot span `dt_s`.
+    pub fn new(cps: &'a [Vec3], dt_s: f64) -> Self {
+        Self {
+            cps,
+            inv_dt: 1.0 / dt_s,
+            segment: usize::MAX,
+            c: [Vec3::zeros(); 4],
+        }
+    }
+
+    /// Position at `t_s`, m.
+    pub fn at(&mut self, t_s: f64) -> Vec3 {
+        let n = self.cps.len();
+        if n < 4 || self.inv_dt.is_nan() || self.inv_dt <= 0.0 || self.inv_dt.is_infinite() {
+            return self.cps.first().copied().unwrap_or_else(Vec3::zeros);
+        }
+        let segs = n - 3;
+        let tau = if t_s.is_finite() {
+            t_s * self.inv_dt
+        } else {
+            0.0
+        };
+        let tau = tau.clamp(0.0, segs as f64);
+        let k = ((tau as i64) as usize).min(segs - 1);
+        if k != self.segment {
+            let q = &self.cps[k..k + 4];
+            for (r, cr) in self.c.iter_mut().enumerate() {
+                *cr = (q[0] * M6[r][0] + q[1] * M6[r][1] + q[2] * M6[r][2] + q[3] * M6[r][3])
+                    * (1.0 / 6.0);
+            }
+            self.segment = k;
+        }
+        let u = tau - k as f64;
+        let [c0, c1, c2, c3] = self.c;
+        c0 + (c1 + (c2 + c3 * u) * u) * u
+    }
+}
+
 /// Evaluates one segment given its four control points at local parameter `u in [0, 1]`.
 pub fn evaluate_segment(q: &[Vec3], dt_s: f64, u: f64) -> SplineState {
     // Coefficients of the polynomial basis: c_r = sum_c M6[r][c] Q_c / 6.
@@ -129,6 +180,25 @@ mod tests {
                 Vec3::new(0.4 * x, (0.7 * x).sin(), 0.1 * x * x - 0.3 * x)
             })
             .collect()
+    }
+
+    #[test]
+    fn position_sampler_matches_evaluate() {
+        let q = sample_cps();
+        let dt = 0.37;
+        let t_end = duration_s(q.len(), dt);
+        let mut sampler = PositionSampler::new(&q, dt);
+        // Forward, then backward and jumping (the segment cache must follow).
+        let times: Vec<f64> = (-5..=(t_end / 0.013) as i32 + 5)
+            .map(|k| f64::from(k) * 0.013)
+            .chain([2.0, 0.1, t_end, 0.9, f64::NAN, 1.4])
+            .collect();
+        for t in times {
+            let a = evaluate(&q, dt, t).p;
+            let b = sampler.at(t);
+            assert!((a - b).norm() < 1e-12, "t {t}: {a} vs {b}");
+        }
+        assert_eq!(PositionSampler::new(&q[..3], dt).at(0.5), q[0]);
     }
 
     #[test]

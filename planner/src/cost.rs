@@ -75,13 +75,21 @@ pub fn obstacle<D: DistanceField + ?Sized>(
     w * cost
 }
 
-/// Lipschitz constant assumed of a [`DistanceField`] by [`obstacle_cached`]: an exact distance is
-/// 1-Lipschitz; trilinear interpolation of a 1-Lipschitz grid is 1-Lipschitz along each axis, so
-/// at most sqrt(3) in norm.
-pub const FIELD_LIPSCHITZ: f64 = 1.732_050_808_0;
+/// The bound on how fast a [`DistanceField`] can change that the planner's query-saving shortcuts
+/// rely on: `|d(p) - d(p')| <= |p - p'|_1` (the L1 norm of the displacement). It holds for any
+/// 1-Lipschitz field (an exact distance: `|.|_2 <= |.|_1`) and for the trilinear ESDF of
+/// [`crate::map::LocalMap`], which is 1-Lipschitz along each axis (neighbouring cell centres of
+/// an exact EDT differ by at most one cell, across the obstacle boundary too, and trilinear
+/// interpolation keeps each axis' slope within its cell edges' slopes), though in the Euclidean
+/// norm only sqrt(3)-Lipschitz (at an obstacle's corner). Tighter than `sqrt(3) |.|_2` for
+/// every direction but the diagonal.
+#[inline]
+pub fn field_change_bound(dp: &Vec3) -> f64 {
+    dp.x.abs() + dp.y.abs() + dp.z.abs()
+}
 
 /// [`obstacle`] with a per-point cache of the last queried position and distance: a point that
-/// moved less than `(d_cached - d_threshold) / FIELD_LIPSCHITZ` since its last query is provably
+/// moved less than `d_cached - d_threshold` (by [`field_change_bound`]) since its last query is provably
 /// outside the hinge (zero cost, zero gradient), and the field is not queried. Exact, not an
 /// approximation. `cache[i]` starts as `(anything, f64::NEG_INFINITY)` to force a query.
 #[allow(clippy::too_many_arguments)]
@@ -98,7 +106,7 @@ pub fn obstacle_cached<D: DistanceField + ?Sized>(
     for i in range {
         let (p_c, d_c) = cache[i];
         let slack = d_c - d_threshold_m;
-        if slack > 0.0 && FIELD_LIPSCHITZ * (q[i] - p_c).norm() < slack {
+        if slack > 0.0 && field_change_bound(&(q[i] - p_c)) < slack {
             continue;
         }
         let (d, gd) = field.distance_and_gradient(&q[i]);
@@ -151,6 +159,107 @@ pub fn feasibility(
     w * cost
 }
 
+/// Adds the adjoint of forward differencing: `grad[j] += g[j - 1] - g[j]` for
+/// `j in 0..=g.len()` (out-of-range terms are zero), i.e. the gradient with respect to `x` of a
+/// function of `d[i] = x[i + 1] - x[i]` whose gradient with respect to `d` is `g`.
+#[inline(always)]
+fn add_difference_adjoint(g: &[Vec3], grad: &mut [Vec3]) {
+    let m = g.len();
+    if m == 0 {
+        return;
+    }
+    grad[0] -= g[0];
+    for j in 1..m {
+        grad[j] += g[j - 1] - g[j];
+    }
+    grad[m] += g[m - 1];
+}
+
+/// [`smoothness`] plus [`feasibility`] in one sweep over the differences of `q`, the same cost
+/// and (to rounding) the same gradient: velocities, accelerations and jerks are the first,
+/// second and third differences of the control points, so each term's gradient is taken with
+/// respect to its difference and carried back through the differencing once
+/// (`add_difference_adjoint`) instead of being scattered to 2-4 control points per term.
+/// `scratch` needs `3 * q.len()` entries (otherwise the two terms are evaluated separately).
+#[allow(clippy::too_many_arguments)]
+pub fn smoothness_and_feasibility(
+    q: &[Vec3],
+    form: Smoothness,
+    w_smooth: f64,
+    dt_s: f64,
+    v_limit_mps: f64,
+    a_limit_mps2: f64,
+    w_feasibility: f64,
+    grad: &mut [Vec3],
+    scratch: &mut [Vec3],
+) -> f64 {
+    let n = q.len();
+    if n < 2 || scratch.len() < 3 * n {
+        return smoothness(q, form, w_smooth, grad)
+            + feasibility(q, dt_s, v_limit_mps, a_limit_mps2, w_feasibility, grad);
+    }
+    let (g1, rest) = scratch.split_at_mut(n);
+    let (g2, g3) = rest.split_at_mut(n);
+    let (m1, m2, m3) = (n - 1, n.saturating_sub(2), n.saturating_sub(3));
+    let inv_dt = 1.0 / dt_s;
+    let inv_dt2 = inv_dt * inv_dt;
+    let inv_v2 = 1.0 / (v_limit_mps * v_limit_mps);
+    let inv_a2 = 1.0 / (a_limit_mps2 * a_limit_mps2);
+    let (kv, ka) = (
+        4.0 * inv_v2 * inv_dt * w_feasibility,
+        4.0 * inv_a2 * inv_dt2 * w_feasibility,
+    );
+    let (mut c_smooth, mut c_feas) = (0.0, 0.0);
+    let jerk = form == Smoothness::Jerk;
+    let mut d1_prev = Vec3::zeros();
+    let mut d2_prev = Vec3::zeros();
+    for i in 0..m1 {
+        let d1 = q[i + 1] - q[i];
+        let v = d1 * inv_dt;
+        let h = v.norm_squared() * inv_v2 - 1.0;
+        g1[i] = if h > 0.0 {
+            c_feas += h * h;
+            v * (kv * h)
+        } else {
+            Vec3::zeros()
+        };
+        if i >= 1 {
+            let j = i - 1;
+            let d2 = d1 - d1_prev;
+            let a = d2 * inv_dt2;
+            let h = a.norm_squared() * inv_a2 - 1.0;
+            let mut g = if h > 0.0 {
+                c_feas += h * h;
+                a * (ka * h)
+            } else {
+                Vec3::zeros()
+            };
+            if !jerk {
+                c_smooth += d2.norm_squared();
+                g += d2 * (2.0 * w_smooth);
+            }
+            g2[j] = g;
+            if i >= 2 && jerk {
+                let d3 = d2 - d2_prev;
+                c_smooth += d3.norm_squared();
+                g3[j - 1] = d3 * (2.0 * w_smooth);
+            }
+            d2_prev = d2;
+        }
+        d1_prev = d1;
+    }
+    if jerk && m3 > 0 {
+        // g2 += adjoint(g3), then on down.
+        let (g2s, g3s) = (&mut g2[..m2], &g3[..m3]);
+        add_difference_adjoint(g3s, g2s);
+    }
+    if m2 > 0 {
+        add_difference_adjoint(&g2[..m2], &mut g1[..m1]);
+    }
+    add_difference_adjoint(&g1[..m1], grad);
+    w_smooth * c_smooth + w_feasibility * c_feas
+}
+
 /// Closest point to `p` on segment `a`-`b` and the squared distance to it.
 #[inline]
 pub fn project_on_segment(p: &Vec3, a: &Vec3, b: &Vec3) -> (Vec3, f64) {
@@ -165,29 +274,66 @@ pub fn project_on_segment(p: &Vec3, a: &Vec3, b: &Vec3) -> (Vec3, f64) {
     (c, (p - c).norm_squared())
 }
 
+/// Closest point to `p` on the segment from `a` along `ab` (`inv_l2 = 1 / |ab|^2`, 0 for a
+/// degenerate segment) and the squared distance to it: [`project_on_segment`] without the
+/// division, for segments whose lengths are known in advance.
+#[inline(always)]
+fn project_on_segment_pre(p: &Vec3, a: &Vec3, ab: &Vec3, inv_l2: f64) -> (Vec3, f64) {
+    let t = ((p - a).dot(ab) * inv_l2).clamp(0.0, 1.0);
+    let c = a + ab * t;
+    (c, (p - c).norm_squared())
+}
+
+/// `seg[k] = (pts[k + 1] - pts[k], 1 / |pts[k + 1] - pts[k]|^2)` (0 for a zero-length
+/// segment) for every segment of `pts`; returns the count written
+/// (`min(pts.len() - 1, seg.len())`).
+pub fn segment_table(pts: &[Vec3], seg: &mut [(Vec3, f64)]) -> usize {
+    let m = pts.len().saturating_sub(1).min(seg.len());
+    for k in 0..m {
+        let ab = pts[k + 1] - pts[k];
+        let l2 = ab.norm_squared();
+        seg[k] = (ab, if l2 > 0.0 { 1.0 / l2 } else { 0.0 });
+    }
+    m
+}
+
 /// Projection of `p` onto the polyline `pts` (>= 2 points) by a local descent over segments
 /// starting at `*hint` (updated to the segment found). Cheap and stable between L-BFGS
-/// evaluations, where each control point moves little.
-pub fn project_local(p: &Vec3, pts: &[Vec3], hint: &mut usize) -> (Vec3, f64) {
-    let nseg = pts.len().saturating_sub(1);
+/// evaluations, where each control point moves little. `seg` is [`segment_table`] of `pts`.
+pub fn project_local(p: &Vec3, pts: &[Vec3], seg: &[(Vec3, f64)], hint: &mut usize) -> (Vec3, f64) {
+    let nseg = pts.len().saturating_sub(1).min(seg.len());
     if nseg == 0 {
         let c = pts.first().copied().unwrap_or(*p);
         return (c, (p - c).norm_squared());
     }
+    // Walk forward while the distance improves, otherwise backward. Each neighbour is first
+    // tested for whether it can be closer at all (a dot product) before it is projected on.
     let mut k = (*hint).min(nseg - 1);
-    let mut best = project_on_segment(p, &pts[k], &pts[k + 1]);
-    // Walk forward while it improves, then backward.
+    let mut best = project_on_segment_pre(p, &pts[k], &seg[k].0, seg[k].1);
+    let mut moved = false;
     while k + 1 < nseg {
-        let cand = project_on_segment(p, &pts[k + 1], &pts[k + 2]);
+        // Segment k + 1 starts at pts[k + 1], a point of segment k: it can only be closer if p
+        // lies ahead of that vertex along it.
+        let (ab, inv_l2) = seg[k + 1];
+        if (p - pts[k + 1]).dot(&ab) <= 0.0 {
+            break;
+        }
+        let cand = project_on_segment_pre(p, &pts[k + 1], &ab, inv_l2);
         if cand.1 < best.1 {
             best = cand;
             k += 1;
+            moved = true;
         } else {
             break;
         }
     }
-    while k > 0 {
-        let cand = project_on_segment(p, &pts[k - 1], &pts[k]);
+    while !moved && k > 0 {
+        // Likewise segment k - 1 ends at pts[k].
+        let (ab, inv_l2) = seg[k - 1];
+        if (p - pts[k]).dot(&ab) >= 0.0 {
+            break;
+        }
+        let cand = project_on_segment_pre(p, &pts[k - 1], &ab, inv_l2);
         if cand.1 < best.1 {
             best = cand;
             k -= 1;
@@ -199,19 +345,21 @@ pub fn project_local(p: &Vec3, pts: &[Vec3], hint: &mut usize) -> (Vec3, f64) {
     best
 }
 
-/// Reference term over the control points in `range`: squared distance to the polyline `pts`.
-/// `hints[i]` is the segment hint of control point `i` (`hints.len() >= q.len()`).
+/// Reference term over the control points in `range`: squared distance to the polyline `pts`
+/// (`seg` its [`segment_table`]). `hints[i]` is the segment hint of control point `i`
+/// (`hints.len() >= q.len()`).
 pub fn reference(
     q: &[Vec3],
     range: Range<usize>,
     pts: &[Vec3],
+    seg: &[(Vec3, f64)],
     hints: &mut [usize],
     w: f64,
     grad: &mut [Vec3],
 ) -> f64 {
     let mut cost = 0.0;
     for i in range {
-        let (c, d2) = project_local(&q[i], pts, &mut hints[i]);
+        let (c, d2) = project_local(&q[i], pts, seg, &mut hints[i]);
         cost += d2;
         grad[i] += (q[i] - c) * (2.0 * w);
     }
@@ -340,6 +488,59 @@ mod tests {
     }
 
     #[test]
+    fn fused_smoothness_and_feasibility_equal_the_two_terms() {
+        let q = cps();
+        let n = q.len();
+        for form in [Smoothness::Jerk, Smoothness::Acceleration] {
+            // Tight limits (hinges active) and loose ones (inactive).
+            for (vl, al) in [(1.0, 1.5), (100.0, 100.0)] {
+                let mut g_sep = vec![Vec3::zeros(); n];
+                let c_sep = smoothness(&q, form, 1.7, &mut g_sep)
+                    + feasibility(&q, 0.3, vl, al, 2.0, &mut g_sep);
+                let mut g_fused = vec![Vec3::zeros(); n];
+                let mut scratch = vec![Vec3::new(9.0, 9.0, 9.0); 3 * n];
+                let c_fused = smoothness_and_feasibility(
+                    &q,
+                    form,
+                    1.7,
+                    0.3,
+                    vl,
+                    al,
+                    2.0,
+                    &mut g_fused,
+                    &mut scratch,
+                );
+                assert!((c_sep - c_fused).abs() <= 1e-12 * c_sep.abs(), "{form:?}");
+                for (a, b) in g_sep.iter().zip(&g_fused) {
+                    assert!(
+                        (a - b).norm() <= 1e-12 * a.norm().max(1.0),
+                        "{form:?} {a} {b}"
+                    );
+                }
+            }
+        }
+        // Also for its own finite differences (the dt and weights as in the planner).
+        let mut scratch = vec![Vec3::zeros(); 3 * n];
+        check(
+            &mut |q, g| {
+                smoothness_and_feasibility(
+                    q,
+                    Smoothness::Jerk,
+                    1.0,
+                    0.3,
+                    1.0,
+                    1.5,
+                    2.0,
+                    g,
+                    &mut scratch,
+                )
+            },
+            &q,
+            1e-5,
+        );
+    }
+
+    #[test]
     fn feasibility_gradient() {
         let q = cps();
         // Limits low enough that both hinges are active somewhere.
@@ -363,11 +564,49 @@ mod tests {
         check(
             &mut |q, g| {
                 let mut hints = [0usize; 16];
-                reference(q, 0..n, &pts, &mut hints, 0.8, g)
+                let mut seg = [(Vec3::zeros(), 0.0); 4];
+                segment_table(&pts, &mut seg);
+                reference(q, 0..n, &pts, &seg, &mut hints, 0.8, g)
             },
             &q,
             1e-5,
         );
+    }
+
+    #[test]
+    fn neighbour_pretests_do_not_change_the_descent() {
+        // A zigzag with sharp (> 90 degree) turns, where a neighbour can be closer than an
+        // interior projection: the walk with pretests must end where a plain descent ends.
+        let pts: Vec<Vec3> = (0..12)
+            .map(|i| Vec3::new(i as f64 * 0.3, if i % 2 == 0 { 0.0 } else { 1.0 }, 0.0))
+            .collect();
+        let mut seg = vec![(Vec3::zeros(), 0.0); pts.len() - 1];
+        segment_table(&pts, &mut seg);
+        let plain = |p: &Vec3, hint: usize| {
+            let d = |k: usize| project_on_segment(p, &pts[k], &pts[k + 1]).1;
+            let mut k = hint;
+            while k + 1 < seg.len() && d(k + 1) < d(k) {
+                k += 1;
+            }
+            while k > 0 && d(k - 1) < d(k) {
+                k -= 1;
+            }
+            (k, d(k))
+        };
+        for i in 0..400 {
+            let f = i as f64;
+            let p = Vec3::new(
+                (f * 0.37).sin() * 2.0 + 1.6,
+                (f * 0.71).cos() * 1.2 + 0.5,
+                0.0,
+            );
+            let h0 = i % seg.len();
+            let mut h = h0;
+            let (_, d) = project_local(&p, &pts, &seg, &mut h);
+            let (k_plain, d_plain) = plain(&p, h0);
+            assert_eq!(h, k_plain, "point {i}");
+            assert!((d - d_plain).abs() < 1e-12, "point {i}");
+        }
     }
 
     #[test]
@@ -378,12 +617,14 @@ mod tests {
                 Vec3::new(a.cos() * (1.0 + 0.1 * a), a.sin() * (1.0 + 0.1 * a), 0.0)
             })
             .collect();
+        let mut seg = vec![(Vec3::zeros(), 0.0); pts.len() - 1];
+        segment_table(&pts, &mut seg);
         let mut hint = 0;
         // A point sliding along the polyline: the local search tracks it.
         for k in 0..100 {
             let a = k as f64 * 0.055;
             let p = Vec3::new(a.cos() * 1.3, a.sin() * 1.3, 0.1);
-            let (_, d_local) = project_local(&p, &pts, &mut hint);
+            let (_, d_local) = project_local(&p, &pts, &seg, &mut hint);
             let d_brute = pts
                 .windows(2)
                 .map(|w| project_on_segment(&p, &w[0], &w[1]).1)

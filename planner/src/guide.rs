@@ -31,10 +31,19 @@ fn weight(i: usize, a: usize, b: usize) -> f64 {
     W.get(k).copied().unwrap_or(0.0)
 }
 
-/// The smallest bump amplitude along `dir` (searched upwards from [`STEP_M`]) that clears every
-/// point of `q[ea..=eb]` and every midpoint up to `q[eb + 1]`. A failing point at distance `d`
-/// with weight `w` needs at least `(d_thr - d) / w` more amplitude (the field is 1-Lipschitz), so
-/// the search jumps by that much.
+/// Most points (control points and midpoints) one run's search remembers distances of.
+const CACHE: usize = 64;
+
+/// The smallest bump amplitude along `dir` (searched upwards from [`STEP_M`], below `cap`) that
+/// clears every point of `q[ea..=eb]` and every midpoint up to `q[eb + 1]`. A failing point at
+/// distance `d` with weight `w` needs at least `(d_thr - d) / w` more amplitude (the field is
+/// 1-Lipschitz), so the search jumps by that much.
+///
+/// Each point's distance at the amplitude it was last queried at is remembered: a point of
+/// weight `w` queried clear at distance `d` and amplitude `amp0` is still clear at `amp` when
+/// `d - w (amp - amp0) |dir|_1 >= d_thr` ([`crate::cost::field_change_bound`]), and is not
+/// queried again. The decisions, and so the result, are the ones
+/// of querying every point every time.
 #[allow(clippy::too_many_arguments)]
 fn smallest_amplitude<D: DistanceField + ?Sized>(
     q: &[Vec3],
@@ -45,10 +54,14 @@ fn smallest_amplitude<D: DistanceField + ?Sized>(
     dir: Vec3,
     field: &D,
     d_thr: f64,
+    cap: f64,
 ) -> Option<f64> {
     let max_amp = MAX_STEPS as f64 * STEP_M;
     let mut amp = STEP_M;
-    'grow: while amp <= max_amp {
+    // (amplitude, distance) of each point's last query; NaN amplitude = never queried.
+    let mut seen = [(f64::NAN, 0.0f64); CACHE];
+    let dir_l1 = crate::cost::field_change_bound(&dir);
+    'grow: while amp <= max_amp && amp < cap {
         let shifted = |j: usize| q[j] + dir * (amp * weight(j, a, b));
         let mut prev = q[ea - 1];
         #[allow(clippy::needless_range_loop)] // j indexes q and the profile weight together
@@ -60,14 +73,23 @@ fn smallest_amplitude<D: DistanceField + ?Sized>(
             };
             let mid = (p + prev) * 0.5;
             let w_mid = 0.5 * (w + if j > ea { weight(j - 1, a, b) } else { 0.0 });
-            for (pt, wt) in [(p, w), (mid, w_mid)] {
+            for (slot, (pt, wt)) in [(p, w), (mid, w_mid)].into_iter().enumerate() {
                 if j > eb && wt == 0.0 && pt == p {
                     continue; // the fixed neighbour itself is not ours to clear
+                }
+                let c = 2 * (j - ea) + slot;
+                if let Some(&(amp0, d0)) = seen.get(c) {
+                    if amp0.is_finite() && d0 - dir_l1 * wt * (amp - amp0) >= d_thr {
+                        continue; // provably still clear (and it was inside the map)
+                    }
                 }
                 if !field.contains(&pt) {
                     return None;
                 }
                 let d = field.distance(&pt);
+                if let Some(e) = seen.get_mut(c) {
+                    *e = (amp, d);
+                }
                 if d < d_thr {
                     if wt <= 1e-6 {
                         return None;
@@ -117,7 +139,9 @@ pub fn detour<D: DistanceField + ?Sized>(
         let mut best: Option<(f64, Vec3)> = None;
         for (pass, dirs) in [[lat, -lat], [Vec3::z(), -Vec3::z()]].iter().enumerate() {
             for &dir in dirs {
-                if let Some(amp) = smallest_amplitude(q, ea, eb, a, b, dir, field, d_thr_m) {
+                // Only a smaller amplitude than the best so far would be kept.
+                let cap = best.map_or(f64::INFINITY, |(b_amp, _)| b_amp);
+                if let Some(amp) = smallest_amplitude(q, ea, eb, a, b, dir, field, d_thr_m, cap) {
                     if best.is_none_or(|(b_amp, _)| amp < b_amp) {
                         best = Some((amp, dir));
                     }

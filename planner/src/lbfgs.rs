@@ -38,6 +38,10 @@ pub struct LbfgsSettings {
     pub gradient_tolerance: f64,
     /// Function evaluations allowed per line search.
     pub max_line_search_evaluations: u32,
+    /// Length (Euclidean, in the variables' units) of the first trial step, taken along the
+    /// steepest descent before any curvature is known (later steps start at the quasi-Newton
+    /// step, length 1 in its own scale).
+    pub first_step_length: f64,
 }
 
 impl Default for LbfgsSettings {
@@ -47,6 +51,7 @@ impl Default for LbfgsSettings {
             cost_tolerance: 1e-6,
             gradient_tolerance: 1e-6,
             max_line_search_evaluations: 20,
+            first_step_length: 1.0,
         }
     }
 }
@@ -101,8 +106,72 @@ pub struct Lbfgs {
 const C1: f64 = 1e-4;
 const C2: f64 = 0.9;
 
+/// Dot product with four independent partial sums: a single running sum is one long chain of
+/// dependent additions (not vectorised, since floating-point addition is not associative), and
+/// the two-loop recursion and line search spend most of their time here.
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        tail += x * y;
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
+}
+
+/// `d += a x`.
+#[inline]
+fn axpy(d: &mut [f64], a: f64, x: &[f64]) {
+    for (di, xi) in d.iter_mut().zip(x) {
+        *di += a * xi;
+    }
+}
+
+/// `d += a x`, then returns `dot(z, d)` of the updated `d`, in one pass (partial sums as in
+/// [`dot`]).
+#[inline]
+fn axpy_dot(d: &mut [f64], a: f64, x: &[f64], z: &[f64]) -> f64 {
+    let n = d.len().min(x.len()).min(z.len());
+    let (d, x, z) = (&mut d[..n], &x[..n], &z[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut cd = d.chunks_exact_mut(4);
+    let mut cx = x.chunks_exact(4);
+    let mut cz = z.chunks_exact(4);
+    for ((dd, xx), zz) in (&mut cd).zip(&mut cx).zip(&mut cz) {
+        for k in 0..4 {
+            dd[k] += a * xx[k];
+            acc[k] += zz[k] * dd[k];
+        }
+    }
+    let mut tail = 0.0;
+    for ((di, xi), zi) in cd
+        .into_remainder()
+        .iter_mut()
+        .zip(cx.remainder())
+        .zip(cz.remainder())
+    {
+        *di += a * xi;
+        tail += zi * *di;
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
+}
+
+/// The ring slot `back` places behind `head` (`1 <= back <= m`), without an integer division.
+#[inline]
+fn ring_back(head: usize, back: usize, m: usize) -> usize {
+    if head >= back {
+        head - back
+    } else {
+        head + m - back
+    }
 }
 
 /// Safeguarded cubic-interpolation minimiser between `a` (f_a, g_a) and `b` (f_b, g_b), kept in
@@ -191,38 +260,56 @@ impl Lbfgs {
                 rep.status = LbfgsStatus::DeadlineExpired;
                 return rep;
             }
-            // Two-loop recursion: d = -H g.
+            // Two-loop recursion: d = -H g. Each correction's update of d is fused with the dot
+            // product the next correction needs (one pass over d instead of two).
             self.d[..n].copy_from_slice(&self.g[..n]);
+            let nm = self.n_max;
+            let mut next_dot = if stored > 0 {
+                let j = ring_back(head, 1, m);
+                dot(&self.s[j * nm..j * nm + n], &self.d[..n])
+            } else {
+                0.0
+            };
             for k in 0..stored {
-                let j = (head + m - 1 - k) % m;
-                let sj = &self.s[j * self.n_max..j * self.n_max + n];
-                let a = self.rho[j] * dot(sj, &self.d[..n]);
+                let j = ring_back(head, k + 1, m);
+                let a = self.rho[j] * next_dot;
                 self.alpha[j] = a;
-                let yj = &self.y[j * self.n_max..j * self.n_max + n];
-                for (di, yi) in self.d[..n].iter_mut().zip(yj) {
-                    *di -= a * yi;
-                }
+                let yj = &self.y[j * nm..j * nm + n];
+                next_dot = if k + 1 < stored {
+                    let jn = ring_back(head, k + 2, m);
+                    axpy_dot(&mut self.d[..n], -a, yj, &self.s[jn * nm..jn * nm + n])
+                } else {
+                    axpy(&mut self.d[..n], -a, yj);
+                    0.0
+                };
             }
             let mut step0 = 1.0;
             if stored > 0 {
-                let j = (head + m - 1) % m;
-                let yj = &self.y[j * self.n_max..j * self.n_max + n];
+                let j = ring_back(head, 1, m);
+                let yj = &self.y[j * nm..j * nm + n];
                 let gamma = 1.0 / (self.rho[j] * dot(yj, yj));
                 for di in self.d[..n].iter_mut() {
                     *di *= gamma;
                 }
             } else {
-                step0 = 1.0 / gnorm.max(1e-12);
+                step0 = settings.first_step_length / gnorm.max(1e-12);
+            }
+            if stored > 0 {
+                let j = ring_back(head, stored, m);
+                next_dot = dot(&self.y[j * nm..j * nm + n], &self.d[..n]);
             }
             for k in (0..stored).rev() {
-                let j = (head + m - 1 - k) % m;
-                let yj = &self.y[j * self.n_max..j * self.n_max + n];
-                let b = self.rho[j] * dot(yj, &self.d[..n]);
-                let sj = &self.s[j * self.n_max..j * self.n_max + n];
+                let j = ring_back(head, k + 1, m);
+                let b = self.rho[j] * next_dot;
+                let sj = &self.s[j * nm..j * nm + n];
                 let a = self.alpha[j];
-                for (di, si) in self.d[..n].iter_mut().zip(sj) {
-                    *di += (a - b) * si;
-                }
+                next_dot = if k > 0 {
+                    let jn = ring_back(head, k, m);
+                    axpy_dot(&mut self.d[..n], a - b, sj, &self.y[jn * nm..jn * nm + n])
+                } else {
+                    axpy(&mut self.d[..n], a - b, sj);
+                    0.0
+                };
             }
             for di in self.d[..n].iter_mut() {
                 *di = -*di;
@@ -235,7 +322,7 @@ impl Lbfgs {
                     *di = -gi;
                 }
                 dg0 = -gnorm * gnorm;
-                step0 = 1.0 / gnorm.max(1e-12);
+                step0 = settings.first_step_length / gnorm.max(1e-12);
             }
             let f_prev = fx;
             match self.line_search(x, f, fx, dg0, step0, settings, &mut rep.evaluations) {
@@ -243,17 +330,17 @@ impl Lbfgs {
                     // s = alpha d, y = g_new - g; then x, g <- trial.
                     let j = head;
                     let base = j * self.n_max;
-                    let mut sy = 0.0;
-                    for i in 0..n {
-                        let si = alpha * self.d[i];
-                        let yi = self.g_trial[i] - self.g[i];
-                        self.s[base + i] = si;
-                        self.y[base + i] = yi;
-                        sy += si * yi;
+                    let (sj, yj) = (&mut self.s[base..base + n], &mut self.y[base..base + n]);
+                    for (si, di) in sj.iter_mut().zip(&self.d[..n]) {
+                        *si = alpha * di;
                     }
+                    for ((yi, gt), g) in yj.iter_mut().zip(&self.g_trial[..n]).zip(&self.g[..n]) {
+                        *yi = gt - g;
+                    }
+                    let sy = dot(sj, yj);
                     if sy > 1e-16 {
                         self.rho[j] = 1.0 / sy;
-                        head = (head + 1) % m;
+                        head = if head + 1 == m { 0 } else { head + 1 };
                         stored = (stored + 1).min(m);
                     }
                     x.copy_from_slice(&self.x_trial[..n]);
@@ -395,6 +482,7 @@ mod tests {
             cost_tolerance: 0.0,
             gradient_tolerance: 1e-8,
             max_line_search_evaluations: 30,
+            first_step_length: 1.0,
         };
         let mut f = rosenbrock;
         let r = opt.minimize(&mut x, &mut f, &s, &mut NoDeadline);

@@ -66,6 +66,11 @@ pub enum PlannerError {
 /// The hinge aims this fraction inside the limits, so the converged spline (where the hinge
 /// balances the other terms) lands within them and re-allocation is the exception.
 const FEASIBILITY_MARGIN: f64 = 0.95;
+/// The first L-BFGS step (steepest descent, before any curvature is known) moves the free
+/// control points by this fraction of their spacing in all (Euclidean norm over all of them).
+/// A full spacing overshoots on the forest and the line search needs three more evaluations to
+/// come back; a quarter is accepted at once or after one.
+const FIRST_STEP_FRACTION: f64 = 0.25;
 /// Re-allocation stretches time to this fraction of the limits.
 const REALLOCATION_TARGET: f64 = 0.97;
 /// Times the obstacle weight is raised (and the reference weight lowered) when validation finds
@@ -94,8 +99,11 @@ pub struct Planner {
     lbfgs: Lbfgs,
     reference: Box<Reference>,
     window: Vec<Vec3>,
+    window_segments: Vec<(Vec3, f64)>,
     q: Vec<Vec3>,
     grad: Vec<Vec3>,
+    /// The gradients with respect to the first, second and third differences (fused cost).
+    diff_scratch: Vec<Vec3>,
     hints: Vec<usize>,
     obstacle_cache: Vec<(Vec3, f64)>,
     x: Vec<f64>,
@@ -107,9 +115,11 @@ pub struct Planner {
 struct Problem<'a, D: ?Sized> {
     q: &'a mut [Vec3],
     grad: &'a mut [Vec3],
+    diff_scratch: &'a mut [Vec3],
     hints: &'a mut [usize],
     obstacle_cache: &'a mut [(Vec3, f64)],
     window: &'a [Vec3],
+    window_segments: &'a [(Vec3, f64)],
     field: &'a D,
     params: &'a PlannerParams,
     dt_s: f64,
@@ -126,7 +136,17 @@ impl<D: DistanceField + ?Sized> Objective for Problem<'_, D> {
         }
         self.grad.iter_mut().for_each(|v| *v = Vec3::zeros());
         let p = self.params;
-        let mut c = cost::smoothness(self.q, p.smoothness, p.w_smooth, self.grad);
+        let mut c = cost::smoothness_and_feasibility(
+            self.q,
+            p.smoothness,
+            p.w_smooth,
+            self.dt_s,
+            p.v_max_mps * FEASIBILITY_MARGIN,
+            p.a_max_mps2 * FEASIBILITY_MARGIN,
+            p.w_feasibility,
+            self.grad,
+            self.diff_scratch,
+        );
         c += cost::obstacle_cached(
             self.q,
             free.clone(),
@@ -136,18 +156,11 @@ impl<D: DistanceField + ?Sized> Objective for Problem<'_, D> {
             self.grad,
             self.obstacle_cache,
         );
-        c += cost::feasibility(
-            self.q,
-            self.dt_s,
-            p.v_max_mps * FEASIBILITY_MARGIN,
-            p.a_max_mps2 * FEASIBILITY_MARGIN,
-            p.w_feasibility,
-            self.grad,
-        );
         c += cost::reference(
             self.q,
             free.clone(),
             self.window,
+            self.window_segments,
             self.hints,
             self.w_reference,
             self.grad,
@@ -174,8 +187,10 @@ impl Planner {
             lbfgs: Lbfgs::new(3 * n, params.lbfgs_memory),
             reference: Box::new(Reference::new()),
             window: vec![Vec3::zeros(); MAX_REFERENCE_POINTS + 2],
+            window_segments: vec![(Vec3::zeros(), 0.0); MAX_REFERENCE_POINTS + 1],
             q: vec![Vec3::zeros(); n],
             grad: vec![Vec3::zeros(); n],
+            diff_scratch: vec![Vec3::zeros(); 3 * n],
             hints: vec![0; n],
             obstacle_cache: vec![(Vec3::zeros(), f64::NEG_INFINITY); n],
             x: vec![0.0; 3 * n],
@@ -272,6 +287,8 @@ impl Planner {
             s_goal = s_goal_nominal;
         }
         let nw = self.reference.window(s_star, s_goal, &mut self.window);
+        cost::segment_table(&self.window[..nw], &mut self.window_segments);
+        let nseg_w = nw.saturating_sub(1);
 
         // Initial fit.
         let len_m = (s_goal - s_star).max(0.0);
@@ -316,7 +333,12 @@ impl Planner {
         }
         for i in 3..n - 3 {
             let mut h = if i > 3 { self.hints[i - 1] } else { 0 };
-            cost::project_local(&self.q[i], &self.window[..nw], &mut h);
+            cost::project_local(
+                &self.q[i],
+                &self.window[..nw],
+                &self.window_segments[..nseg_w],
+                &mut h,
+            );
             self.hints[i] = h;
         }
 
@@ -325,6 +347,7 @@ impl Planner {
             cost_tolerance: p.cost_tolerance,
             gradient_tolerance: p.gradient_tolerance,
             max_line_search_evaluations: 20,
+            first_step_length: FIRST_STEP_FRACTION * p.control_point_spacing_m,
         };
         let mut stats = PlanStats::default();
         let mut w_obstacle = p.w_obstacle;
@@ -332,18 +355,23 @@ impl Planner {
         let mut collision_retries = 0;
         let mut expired = false;
         let mut last_clearance;
+        // (max |v|, max |a|) of the current control points, when computed since they changed.
+        let mut last_dynamics;
         let mut optimize = true;
         loop {
             last_clearance = None;
+            last_dynamics = None;
             if optimize {
                 let report = {
                     let (q, grad, hints) = (&mut self.q[..n], &mut self.grad[..n], &mut self.hints);
                     let mut problem = Problem {
                         q,
                         grad,
+                        diff_scratch: &mut self.diff_scratch[..3 * n],
                         hints: &mut hints[..n],
                         obstacle_cache: &mut self.obstacle_cache[..n],
                         window: &self.window[..nw],
+                        window_segments: &self.window_segments[..nseg_w],
                         field,
                         params: &self.params,
                         dt_s,
@@ -363,8 +391,9 @@ impl Planner {
                     break;
                 }
             }
-            let (v_bound, a_bound) = validate::dynamic_bounds(&self.q[..n], dt_s);
+            let (_, a_bound) = validate::dynamic_bounds(&self.q[..n], dt_s);
             let v_seen = validate::max_speed(&self.q[..n], dt_s);
+            last_dynamics = Some((v_seen, a_bound));
             let ratio = (v_seen / p.v_max_mps).max((a_bound / p.a_max_mps2).sqrt());
             if ratio > 1.0 && !optimize {
                 // The stretched spline alone is still infeasible (the fixed start state
@@ -391,7 +420,6 @@ impl Planner {
                 dt_s,
                 field,
                 p.validation_step_s,
-                v_bound,
                 p.d_min_m + EXACT_CLEARANCE_BAND_M,
             );
             last_clearance = Some(clear);
@@ -409,8 +437,12 @@ impl Planner {
         }
 
         // Final figures and outcome.
-        let (v_bound, a_bound) = validate::dynamic_bounds(&self.q[..n], dt_s);
-        let v_seen = validate::max_speed(&self.q[..n], dt_s);
+        let (v_seen, a_bound) = last_dynamics.unwrap_or_else(|| {
+            (
+                validate::max_speed(&self.q[..n], dt_s),
+                validate::dynamic_bounds(&self.q[..n], dt_s).1,
+            )
+        });
         let clear = match last_clearance {
             Some(c) => c,
             None => {
@@ -419,7 +451,6 @@ impl Planner {
                     dt_s,
                     field,
                     p.validation_step_s,
-                    v_bound,
                     p.d_min_m + EXACT_CLEARANCE_BAND_M,
                 )
                 .0

@@ -80,7 +80,7 @@ impl Default for PlannerParams {
             obstacle_margin_m: 0.1,
             clearance_tolerance_m: 0.02,
             max_iterations: 100,
-            lbfgs_memory: 4,
+            lbfgs_memory: 6,
             w_smooth: 1.0,
             w_obstacle: 100.0,
             w_feasibility: 1.0,

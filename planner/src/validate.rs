@@ -32,6 +32,16 @@ pub fn max_speed(q: &[Vec3], dt_s: f64) -> f64 {
     // b0 = (Q2 - Q0)/2, b1 = Q0 - 2 Q1 + Q2, b2 = (-Q0 + 3 Q1 - 3 Q2 + Q3)/2.
     let mut v2_max: f64 = 0.0;
     for w in q.windows(4) {
+        // The segment's |v| dt never exceeds its velocity control points' (convex hull): a
+        // segment whose hull bound is not above the largest sample so far cannot raise it, so
+        // it is not sampled (the result is that of sampling every segment).
+        let hull2 = (w[1] - w[0])
+            .norm_squared()
+            .max((w[2] - w[1]).norm_squared())
+            .max((w[3] - w[2]).norm_squared());
+        if hull2 <= v2_max {
+            continue;
+        }
         let b0 = (w[2] - w[0]) * 0.5;
         let b1 = w[0] - w[1] * 2.0 + w[2];
         let b2 = (w[3] - w[0] + (w[1] - w[2]) * 3.0) * 0.5;
@@ -61,29 +71,59 @@ pub fn dynamic_bounds(q: &[Vec3], dt_s: f64) -> (f64, f64) {
 /// Smallest distance along the curve at fine sampling (every `step_s`, both ends included), and
 /// the time where it occurs.
 ///
-/// Where the distance `d` at a sample exceeds `exact_below_m`, the next `(d - exact_below_m) /
-/// v_bound_mps` seconds are skipped: the curve moves at most `v_bound_mps` (the velocity
-/// control-point bound) and the field is 1-Lipschitz, so nothing there is closer than
-/// `exact_below_m`. The minimum returned is therefore exact (to the sampling) wherever it is
-/// below `exact_below_m`, and a lower bound of the truth is `exact_below_m` otherwise. Pass
-/// `f64::INFINITY` to sample everywhere.
+/// Samples are skipped where they provably cannot lower the result. After a sample at distance
+/// `d` above `floor = min(exact_below_m, smallest distance seen so far)`, the curve cannot come
+/// closer than `floor` until it has moved `d - floor` in the L1 norm: the field changes by at
+/// most the L1 norm of a displacement ([`crate::cost::field_change_bound`]). Within segment
+/// `k` the curve's `|v|_1` never exceeds the largest L1 norm of its three velocity control
+/// points (convex hull), so the skip is walked segment by segment with each one's own bound —
+/// long where the vehicle is slow (the start and the stop at the end of every plan). The
+/// minimum returned is therefore the minimum of the fine sampling wherever it is below
+/// `exact_below_m`, and a lower bound of the truth is `exact_below_m` otherwise. Pass
+/// `f64::INFINITY` for no floor from `exact_below_m`.
 pub fn min_clearance<D: DistanceField + ?Sized>(
     q: &[Vec3],
     dt_s: f64,
     field: &D,
     step_s: f64,
-    v_bound_mps: f64,
     exact_below_m: f64,
 ) -> (f64, f64) {
     let t_end = bspline::duration_s(q.len(), dt_s);
-    if q.len() < 4 || step_s.is_nan() || step_s <= 0.0 {
+    if q.len() < 4 || step_s.is_nan() || step_s <= 0.0 || dt_s.is_nan() || dt_s <= 0.0 {
         let d = q.first().map_or(f64::INFINITY, |p| field.distance(p));
         return (d, 0.0);
     }
+    let segs = q.len() - 3;
+    let inv_dt = 1.0 / dt_s;
+    // L1 speed bound of segment k (m/s).
+    let seg_bound = |k: usize| {
+        let l1 = |i: usize| crate::cost::field_change_bound(&(q[i + 1] - q[i]));
+        l1(k).max(l1(k + 1)).max(l1(k + 2)) * inv_dt
+    };
+    // The earliest time after `t` at which the curve can have moved `budget` (L1).
+    let reach = |t: f64, mut budget: f64| -> f64 {
+        let mut t = t;
+        let mut k = ((t * inv_dt) as i64).clamp(0, segs as i64 - 1) as usize;
+        loop {
+            let seg_end = ((k + 1) as f64 * dt_s).min(t_end);
+            let b = seg_bound(k);
+            let room = b * (seg_end - t);
+            if room >= budget {
+                return t + budget / b;
+            }
+            budget -= room.max(0.0);
+            if k + 1 >= segs {
+                return t_end;
+            }
+            t = seg_end;
+            k += 1;
+        }
+    };
+    let mut sampler = bspline::PositionSampler::new(q, dt_s);
     let mut best = (f64::INFINITY, 0.0);
     let mut t = 0.0;
     loop {
-        let p = bspline::evaluate(q, dt_s, t).p;
+        let p = sampler.at(t);
         let d = field.distance(&p);
         if d < best.0 || d.is_nan() {
             best = (d, t);
@@ -94,12 +134,9 @@ pub fn min_clearance<D: DistanceField + ?Sized>(
         if t >= t_end {
             return best;
         }
-        let skip = if d > exact_below_m && v_bound_mps > 0.0 {
-            (d - exact_below_m) / v_bound_mps
-        } else {
-            0.0
-        };
-        t = (t + step_s.max(skip)).min(t_end);
+        let floor = exact_below_m.min(best.0);
+        let next = if d > floor { reach(t, d - floor) } else { t };
+        t = (t + step_s).max(next).min(t_end);
     }
 }
 
@@ -114,6 +151,36 @@ mod tests {
         }
         fn distance_and_gradient(&self, p: &Vec3) -> (f64, Vec3) {
             (p.z, Vec3::z())
+        }
+    }
+
+    #[test]
+    fn max_speed_equals_sampling_every_segment() {
+        for seed in 0..20 {
+            let f = f64::from(seed);
+            let q: Vec<Vec3> = (0..14)
+                .map(|i| {
+                    let x = i as f64;
+                    Vec3::new(
+                        x * (0.3 + 0.05 * f),
+                        (x * (0.5 + 0.1 * f)).sin() * (1.0 + 0.2 * f),
+                        (0.3 * x * f).cos(),
+                    )
+                })
+                .collect();
+            let dt = 0.25;
+            let mut brute: f64 = 0.0;
+            for k in 0..q.len() - 3 {
+                for sidx in 0..=SPEED_SAMPLES_PER_SEGMENT {
+                    let u = sidx as f64 / SPEED_SAMPLES_PER_SEGMENT as f64;
+                    brute = brute.max(bspline::evaluate_segment(&q[k..k + 4], dt, u).v.norm());
+                }
+            }
+            let fast = max_speed(&q, dt);
+            assert!(
+                (fast - brute).abs() <= 1e-12 * brute,
+                "seed {seed}: {fast} vs {brute}"
+            );
         }
     }
 
@@ -140,10 +207,10 @@ mod tests {
         assert!(vs <= vb + 1e-12);
         // Acceleration bound is attained at a knot interior to the curve (or the ends).
         assert!(ab - a_seen < 1e-6 || ab > a_seen);
-        let (d, _) = min_clearance(&q, dt, &Plane, 0.01, vb, f64::INFINITY);
+        let (d, _) = min_clearance(&q, dt, &Plane, 0.01, f64::INFINITY);
         assert!(d > 0.6 && d < 1.0);
         // Skipping far from the obstacle finds the same minimum near it.
-        let (d2, _) = min_clearance(&q, dt, &Plane, 0.01, vb, 1.0);
+        let (d2, _) = min_clearance(&q, dt, &Plane, 0.01, 1.0);
         assert!((d - d2).abs() < 0.02, "{d} {d2}");
     }
 }
