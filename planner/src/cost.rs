@@ -300,6 +300,7 @@ pub fn segment_table(pts: &[Vec3], seg: &mut [(Vec3, f64)]) -> usize {
 /// Projection of `p` onto the polyline `pts` (>= 2 points) by a local descent over segments
 /// starting at `*hint` (updated to the segment found). Cheap and stable between L-BFGS
 /// evaluations, where each control point moves little. `seg` is [`segment_table`] of `pts`.
+#[inline]
 pub fn project_local(p: &Vec3, pts: &[Vec3], seg: &[(Vec3, f64)], hint: &mut usize) -> (Vec3, f64) {
     let nseg = pts.len().saturating_sub(1).min(seg.len());
     if nseg == 0 {
