@@ -136,21 +136,34 @@ def dit(kind="exact", latent_dims=None):
     return finish(nodes, "dit_" + kind, [lat, ts, te, cl], [vel], inits)
 
 
-def vae_decoder():
-    # latent f32 [1, C, T, H, W] -> frames f32 [1, 3, F, S, S] in [-1, 1]:
-    # channels 0..2, nearest resize to (F, S, S), then tanh.
+def vae_decoder(kind="closed_form"):
+    # latent f32 [1, C, T, H, W] -> frames f32 [1, F, 3, S, S] in [-1, 1], frame-major:
+    # channels 0..2, nearest resize to (F, S, S), tanh, then the Transpose [1, 3, F, S, S] ->
+    # [1, F, 3, S, S] that a channel-major video VAE is exported with (the contract).
     lat = helper.make_tensor_value_info("latent", FLOAT, [1, C, T, H, W])
-    fr = helper.make_tensor_value_info("frames", FLOAT, [1, 3, F, S, S])
+    fr = helper.make_tensor_value_info("frames", FLOAT, [1, F, 3, S, S])
     nodes = [
         helper.make_node("Slice", ["latent", "s0", "s1", "sax"], ["rgb"]),
         helper.make_node("Resize", ["rgb", "", "", "sizes"], ["big"], mode="nearest"),
-        helper.make_node("Tanh", ["big"], ["frames"]),
+        helper.make_node("Tanh", ["big"], ["channel_major"]),
+        helper.make_node("Transpose", ["channel_major"], ["frames"], perm=[0, 2, 1, 3, 4]),
     ]
+    if kind == "nan":
+        # every frame value NaN: sqrt(-1 - |x|)
+        nodes[-1] = helper.make_node("Transpose", ["channel_major"], ["cm_t"], perm=[0, 2, 1, 3, 4])
+        nodes += [
+            helper.make_node("Abs", ["cm_t"], ["a"]),
+            helper.make_node("Neg", ["a"], ["na"]),
+            helper.make_node("Sub", ["na", "one"], ["neg"]),
+            helper.make_node("Sqrt", ["neg"], ["frames"]),
+        ]
     inits = [
         const("s0", np.array([0], np.int64)), const("s1", np.array([3], np.int64)),
         const("sax", np.array([1], np.int64)), const("sizes", np.array([1, 3, F, S, S], np.int64)),
     ]
-    return finish(nodes, "vae_decoder", [lat], [fr], inits)
+    if kind == "nan":
+        inits.append(const("one", np.array(1.0, np.float32)))
+    return finish(nodes, "vae_decoder" + ("" if kind == "closed_form" else "_" + kind), [lat], [fr], inits)
 
 
 def action_extractor():
@@ -204,6 +217,8 @@ MODELS = [
     ("action_extractor", action_extractor),
     # a denoiser whose output is NaN everywhere (the worker must never publish its result)
     ("dit_nan", lambda: dit("nan")),
+    # a decoder whose clip is NaN everywhere (the extractor's NaN output is blamed on it)
+    ("vae_decoder_nan", lambda: vae_decoder("nan")),
     # contract violations, one each; the loader must name model, tensor, expected and found
     ("bad_name_text_encoder", lambda: text_encoder(out_name="embedding")),
     ("bad_dtype_text_encoder", lambda: text_encoder(in_dtype=TensorProto.INT32)),

@@ -134,12 +134,3 @@ fn frame_to_planar_256(b: divan::Bencher) {
     let mut out = vec![0.0f32; 3 * 256 * 256];
     b.bench_local(|| f.to_planar(256, &mut out));
 }
-
-#[divan::bench]
-fn transpose_and_check_17_frames_256(b: divan::Bencher) {
-    // the decoder output [3, F, S, S] -> [F, 3, S, S] with the NaN check, as in Pipeline::decode
-    let (f, plane) = (17usize, 256 * 256);
-    let src = vec![0.5f32; 3 * f * plane];
-    let mut dst = vec![0.0f32; 3 * f * plane];
-    b.bench_local(|| inference::pipeline::clip_to_frame_major(&src, f, plane, &mut dst));
-}

@@ -261,7 +261,8 @@ pub fn spec(kind: ModelKind, p: &ContractParams) -> ModelSpec {
             vec![t(
                 "frames",
                 F32,
-                &[X(1), X(3), X(p.frames), X(p.frame_size), X(p.frame_size)],
+                // Frame-major, so that extractor windows are contiguous views of the clip.
+                &[X(1), X(p.frames), X(3), X(p.frame_size), X(p.frame_size)],
             )],
         ),
         ModelKind::ActionExtractor => (

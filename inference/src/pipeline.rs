@@ -4,18 +4,31 @@
 //! 1. `text_encoder`: tokens -> text embedding (tokenizer: [`crate::tokenizer`]);
 //! 2. `vae_encoder`: the frame o_t (downsampled to the contract's frame size) -> condition latent;
 //! 3. `dit` x m: Euler flow-matching steps from seeded noise ([`crate::sampler`]);
-//! 4. `vae_decoder`: latent -> F frames in [-1, 1];
+//! 4. `vae_decoder`: latent -> F frames in [-1, 1], frame-major, written by ONNX Runtime straight
+//!    into the pipeline's clip tensor (I/O binding);
 //! 5. `action_extractor` over sliding windows, merged, smoothed, composed and anchored
 //!    ([`crate::extract`]), then validated ([`crate::polyline::validate`]).
 //!
 //! ## Allocation
 //! Every input tensor and every buffer is allocated once in [`Pipeline::load`] and reused across
-//! steps and runs; model outputs are copied out of ONNX Runtime's arena into them. A NaN or
-//! infinity in any model output stops the run with [`InferenceError::NonFinite`].
+//! steps and runs; the small model outputs are copied out of ONNX Runtime's arena into them, the
+//! decoded clip (13 MB for the bench models, 64 MB for ImagineUAV's) is not copied at all: the
+//! decoder writes it into a bound tensor and the extractor's windows are views of it.
+//!
+//! ## Non-finite values
+//! Every model output the pipeline's own code consumes is checked (text embedding, condition
+//! latent, every denoiser velocity, the extractor's motions and confidences) and a NaN or
+//! infinity stops the run with [`InferenceError::NonFinite`] naming model and tensor; the
+//! polyline is validated before it is published. The decoded clip goes from one model to the
+//! next without passing through this code (on a GPU it would not even reach host memory), so it
+//! is not scanned on the way: when the extractor's output is not finite, the clip is scanned
+//! then, and a non-finite clip is reported as the decoder's (`vae_decoder` / `frames`).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use ort::memory::Allocator;
+use ort::session::IoBinding;
 use ort::value::{Tensor, TensorRef};
 
 use crate::contract::{ContractParams, ModelKind};
@@ -26,27 +39,8 @@ use crate::polyline::{self, Polyline, PolylineLimits, Pose};
 use crate::runtime::Runtime;
 use crate::sampler::{self, NoiseRng, SamplerConfig};
 use crate::session::{load_model, ModelSession, SessionConfig};
-use crate::stage::{data_mut, output, output_len_checked, zeros_f32, zeros_i64};
+use crate::stage::{all_finite, data_mut, output, output_len_checked, zeros_f32, zeros_i64};
 use crate::tokenizer::{HashTokenizer, Tokenizer};
-
-/// The decoder's clip [3, F, S, S] (`src`, `frames` = F, `plane` = S x S) into frame-major
-/// [F, 3, S, S] (`dst`), one plane at a time, checking every value for NaN/Inf in the same pass
-/// (one read of the source; a separate check pass followed by a memcpy measured 30 % slower).
-/// Returns whether every value was finite (`dst` is complete either way).
-pub fn clip_to_frame_major(src: &[f32], frames: usize, plane: usize, dst: &mut [f32]) -> bool {
-    let mut finite = true;
-    for c in 0..3 {
-        for k in 0..frames {
-            let s = &src[(c * frames + k) * plane..(c * frames + k + 1) * plane];
-            let d = &mut dst[(k * 3 + c) * plane..(k * 3 + c + 1) * plane];
-            for (d, &v) in d.iter_mut().zip(s) {
-                finite &= v.is_finite();
-                *d = v;
-            }
-        }
-    }
-    finite
-}
 
 /// Where the five models are.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -326,7 +320,11 @@ pub struct Pipeline {
     text_emb: Tensor<f32>,
     latent: Tensor<f32>,
     timestep: Tensor<f32>,
-    frames: Vec<f32>,
+    /// The decoded clip, frame-major [1, F, 3, S, S], allocated by ONNX Runtime and bound as the
+    /// decoder's output.
+    frames: Tensor<f32>,
+    /// The decoder's binding: input `latent`, output `frames`.
+    vdec_binding: IoBinding,
     last: StageTimes,
     last_bare: StageTimes,
 }
@@ -371,14 +369,27 @@ impl Pipeline {
         );
         let s = p.frame_size as usize;
         let l = cfg.max_tokens;
+        let latent = zeros_f32("dit", &[1, c, t, h, w])?;
+        let mut frames = Tensor::<f32>::new(&Allocator::default(), [1, f, 3, s, s])
+            .map_err(ort_err("vae_decoder"))?;
+        data_mut(&mut frames).fill(0.0);
+        let mut vdec_binding = vdec
+            .session
+            .create_binding()
+            .map_err(ort_err("vae_decoder"))?;
+        vdec_binding
+            .bind_input("latent", &latent)
+            .and_then(|()| vdec_binding.bind_output("frames", &mut frames))
+            .map_err(ort_err("vae_decoder"))?;
         let mut pipe = Pipeline {
             tokens: zeros_i64("text_encoder", &[1, l])?,
             frame_in: zeros_f32("vae_encoder", &[1, 3, s, s])?,
             cond: zeros_f32("vae_encoder", &[1, c, 1, h, w])?,
             text_emb: zeros_f32("text_encoder", &[1, l, p.text_dim as usize])?,
-            latent: zeros_f32("dit", &[1, c, t, h, w])?,
+            latent,
             timestep: zeros_f32("dit", &[1])?,
-            frames: vec![0.0; 3 * f * s * s],
+            frames,
+            vdec_binding,
             tokenizer: Box::new(HashTokenizer {
                 vocab_size: cfg.vocab_size,
             }),
@@ -443,7 +454,7 @@ impl Pipeline {
 
     /// The frames of the last [`Pipeline::decode`], frame-major [F, 3, S, S].
     pub fn frames(&self) -> &[f32] {
-        &self.frames
+        self.frames.extract_tensor().1
     }
 
     /// Stages 1-3: text, condition, seeded denoising into the latent buffer.
@@ -511,31 +522,45 @@ impl Pipeline {
         Ok(())
     }
 
-    /// Stage 4: the latent buffer -> frames, transposed from the decoder's [3, F, S, S] to
-    /// frame-major [F, 3, S, S] (so every extractor window is a contiguous view) in the same pass
-    /// that checks them for NaN/Inf.
+    /// Stage 4: the latent buffer -> frames. The decoder emits them frame-major [1, F, 3, S, S]
+    /// (the contract; a channel-major VAE is exported with a final Transpose, which TensorRT
+    /// fuses), so every extractor window is a contiguous view, and writes them into the bound
+    /// clip tensor: nothing is copied or scanned here (see the module docs on non-finite values).
     ///
     /// # Errors
-    /// ONNX Runtime errors or non-finite outputs.
+    /// ONNX Runtime errors.
     pub fn decode(&mut self) -> Result<()> {
         let t0 = Instant::now();
-        let outs = self
-            .vdec
-            .session
-            .run(ort::inputs!["latent" => &self.latent])
-            .map_err(ort_err("vae_decoder"))?;
-        let fr = output_len_checked(&outs, "vae_decoder", "frames", self.frames.len())?;
-        let p = self.cfg.params;
-        if !clip_to_frame_major(fr, p.frames as usize, p.plane_len(), &mut self.frames) {
-            let index = fr.iter().position(|v| !v.is_finite()).unwrap_or(0);
-            return Err(InferenceError::NonFinite {
-                model: "vae_decoder",
-                tensor: "frames",
-                index,
-            });
-        }
+        self.run_decoder()?;
         self.last.decode_us = us(t0);
         Ok(())
+    }
+
+    /// One decoder run through its binding (the pipeline's and the bare baseline's call).
+    fn run_decoder(&mut self) -> Result<()> {
+        drop(
+            self.vdec
+                .session
+                .run_binding(&self.vdec_binding)
+                .map_err(ort_err("vae_decoder"))?,
+        );
+        Ok(())
+    }
+
+    /// A non-finite extractor output is the decoder's fault if the clip it read is not finite.
+    fn blame_clip(&self, e: InferenceError) -> InferenceError {
+        if !matches!(e, InferenceError::NonFinite { .. }) {
+            return e;
+        }
+        let clip = self.frames();
+        if all_finite(clip) {
+            return e;
+        }
+        InferenceError::NonFinite {
+            model: "vae_decoder",
+            tensor: "frames",
+            index: clip.iter().position(|v| !v.is_finite()).unwrap_or(0),
+        }
     }
 
     /// The whole pipeline: imagines the clip for (`frame`, `instruction`), extracts the motion
@@ -556,8 +581,10 @@ impl Pipeline {
         self.imagine_latent(frame, instruction, seed)?;
         self.decode()?;
         let t0 = Instant::now();
-        self.extractor
-            .extract(&self.frames, capture, stamp_ns, out)?;
+        let clip = self.frames.extract_tensor().1;
+        if let Err(e) = self.extractor.extract(clip, capture, stamp_ns, out) {
+            return Err(self.blame_clip(e));
+        }
         self.last.extract_us = us(t0);
         let t0 = Instant::now();
         polyline::validate(out, &self.cfg.limits)?;
@@ -608,15 +635,10 @@ impl Pipeline {
         }
         self.last_bare.denoise_us = us(t0);
         let t0 = Instant::now();
-        drop(
-            self.vdec
-                .session
-                .run(ort::inputs!["latent" => &self.latent])
-                .map_err(ort_err("vae_decoder"))?,
-        );
+        self.run_decoder()?;
         self.last_bare.decode_us = us(t0);
         let t0 = Instant::now();
-        self.extractor.bare_runs(&self.frames)?;
+        self.extractor.bare_runs(self.frames.extract_tensor().1)?;
         self.last_bare.extract_us = us(t0);
         Ok(())
     }

@@ -10,7 +10,7 @@ mod common;
 
 use inference::extract::ExtractConfig;
 use inference::frames::Frame256;
-use inference::pipeline::{ActionExtractor, Pipeline};
+use inference::pipeline::{ActionExtractor, ModelPaths, Pipeline};
 use inference::polyline::{Polyline, Pose};
 use inference::session::SessionConfig;
 use inference::tokenizer::{HashTokenizer, Tokenizer};
@@ -309,10 +309,11 @@ fn end_to_end_text_latent_frames_poses_polyline() {
     );
 }
 
-#[test]
-fn nan_denoiser_is_reported_with_model_and_tensor() {
+/// Loads the pipeline (no warm-up) with one model swapped by `swap`, runs it once and returns
+/// the error it must end with, and the pipeline.
+fn first_run_error(swap: impl FnOnce(&mut ModelPaths)) -> (InferenceError, Pipeline) {
     let mut paths = common::paths();
-    paths.dit = common::model("dit_nan");
+    swap(&mut paths);
     let mut cfg = common::cfg();
     cfg.warmup = false;
     let mut pipe = Pipeline::load(&common::rt(), &paths, cfg).unwrap_or_else(|e| panic!("{e}"));
@@ -320,6 +321,12 @@ fn nan_denoiser_is_reported_with_model_and_tensor() {
     let e = pipe
         .imagine(&test_frame(), "go", &anchor(), 1, 1, &mut out)
         .unwrap_err();
+    (e, pipe)
+}
+
+#[test]
+fn nan_denoiser_is_reported_with_model_and_tensor() {
+    let (e, _) = first_run_error(|p| p.dit = common::model("dit_nan"));
     assert!(
         matches!(
             e,
@@ -332,8 +339,29 @@ fn nan_denoiser_is_reported_with_model_and_tensor() {
         "{e}"
     );
     // with warm-up on, the NaN model is refused at load
+    let mut paths = common::paths();
+    paths.dit = common::model("dit_nan");
     let e = Pipeline::load(&common::rt(), &paths, common::cfg()).unwrap_err();
     assert!(matches!(e, InferenceError::NonFinite { .. }), "{e}");
+}
+
+#[test]
+fn nan_decoder_is_reported_as_the_decoders() {
+    // The clip is not scanned on the success path; the extractor's non-finite output is traced
+    // back to the clip it read.
+    let (e, pipe) = first_run_error(|p| p.vae_decoder = common::model("vae_decoder_nan"));
+    assert!(
+        matches!(
+            e,
+            InferenceError::NonFinite {
+                model: "vae_decoder",
+                tensor: "frames",
+                index: 0
+            }
+        ),
+        "{e}"
+    );
+    assert!(pipe.frames().iter().all(|v| v.is_nan()));
 }
 
 #[test]
