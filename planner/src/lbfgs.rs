@@ -344,7 +344,7 @@ impl Lbfgs {
                         stored = (stored + 1).min(m);
                     }
                     x.copy_from_slice(&self.x_trial[..n]);
-                    self.g[..n].copy_from_slice(&self.g_trial[..n]);
+                    std::mem::swap(&mut self.g, &mut self.g_trial);
                     fx = f_new;
                     rep.cost = fx;
                     rep.iterations += 1;

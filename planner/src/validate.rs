@@ -95,11 +95,19 @@ pub fn min_clearance<D: DistanceField + ?Sized>(
     }
     let segs = q.len() - 3;
     let inv_dt = 1.0 / dt_s;
-    // L1 speed bound of segment k (m/s).
-    let seg_bound = |k: usize| {
-        let l1 = |i: usize| crate::cost::field_change_bound(&(q[i + 1] - q[i]));
-        l1(k).max(l1(k + 1)).max(l1(k + 2)) * inv_dt
-    };
+    // L1 speed bound of each segment (m/s), computed once (segments beyond the table's
+    // capacity share the whole spline's bound).
+    const TABLE: usize = crate::params::MAX_CONTROL_POINTS;
+    let mut bound = [0.0f64; TABLE];
+    let l1 = |i: usize| crate::cost::field_change_bound(&(q[i + 1] - q[i])) * inv_dt;
+    let mut whole: f64 = 0.0;
+    for i in 0..q.len() - 1 {
+        whole = whole.max(l1(i));
+    }
+    for (k, b) in bound.iter_mut().enumerate().take(segs) {
+        *b = l1(k).max(l1(k + 1)).max(l1(k + 2));
+    }
+    let seg_bound = |k: usize| if k < TABLE { bound[k] } else { whole };
     // The earliest time after `t` at which the curve can have moved `budget` (L1).
     let reach = |t: f64, mut budget: f64| -> f64 {
         let mut t = t;
