@@ -125,11 +125,7 @@ fn fly(planner: &mut Planner, reference: &[Vec3], world: &World) -> Flight {
             k += 1;
         }
         let s = t.sample(tick);
-        state = StartState {
-            p_enu_m: s.p_enu_m,
-            v_enu_mps: s.v_enu_mps,
-            a_enu_mps2: s.a_enu_mps2,
-        };
+        state = StartState::from_sample(&s);
         if (state.p_enu_m - goal).norm() < 0.1 && state.v_enu_mps.norm() < 0.05 {
             reached = true;
             break;

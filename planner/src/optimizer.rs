@@ -48,6 +48,16 @@ impl StartState {
         }
     }
 
+    /// The state of a trajectory sample (receding horizon: the next replan starts where the
+    /// vehicle is on the last plan).
+    pub fn from_sample(s: &crate::TrajectorySample) -> Self {
+        Self {
+            p_enu_m: s.p_enu_m,
+            v_enu_mps: s.v_enu_mps,
+            a_enu_mps2: s.a_enu_mps2,
+        }
+    }
+
     fn is_finite(&self) -> bool {
         [self.p_enu_m, self.v_enu_mps, self.a_enu_mps2]
             .iter()

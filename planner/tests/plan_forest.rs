@@ -74,11 +74,7 @@ fn receding_horizon_through_the_whole_forest() {
         min_exact = min_exact.min(exact_clearance(&t, &b.world, tick_s.min(t.duration_s())));
         // Perfect tracking: the next replan starts where the trajectory is after one tick.
         let next = t.sample(tick_s);
-        state = StartState {
-            p_enu_m: next.p_enu_m,
-            v_enu_mps: next.v_enu_mps,
-            a_enu_mps2: next.a_enu_mps2,
-        };
+        state = StartState::from_sample(&next);
         if (state.p_enu_m - goal).norm() < 0.05 && state.v_enu_mps.norm() < 0.05 {
             break;
         }

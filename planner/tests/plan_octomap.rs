@@ -95,11 +95,7 @@ fn fly(map: &LocalMap, reference: &[Vec3], params: PlannerParams) {
             k += 0.005;
         }
         let next = t.sample(tick_s);
-        state = StartState {
-            p_enu_m: next.p_enu_m,
-            v_enu_mps: next.v_enu_mps,
-            a_enu_mps2: next.a_enu_mps2,
-        };
+        state = StartState::from_sample(&next);
         if (state.p_enu_m - goal).norm() < 0.05 && state.v_enu_mps.norm() < 0.05 {
             break;
         }
