@@ -366,6 +366,12 @@ impl LocalMap {
         );
         let gy = lerp(c10 - c00, c11 - c01, tz);
         let gz = c1 - c0;
+        // The ground: the distance to the union of the grid's obstacles and the half-space
+        // below the ground is the smaller of the two (minus infinity: never smaller).
+        let h = p[2] - self.ground_z_m;
+        if h < d {
+            return (h, Vec3::z());
+        }
         let grad = Vec3::new(gx * live[0], gy * live[1], gz * live[2]) * inv;
         (d, grad)
     }

@@ -99,6 +99,9 @@ pub struct LocalMap {
     pub(crate) stale: bool,
     /// `1 / resolution_m` (a division saved on every distance query).
     pub(crate) inv_resolution: f64,
+    /// Height of the ground plane (m, ENU z): everything at or below it is occupied (minus
+    /// infinity: no ground). See "The ground" in the module docs.
+    pub(crate) ground_z_m: f64,
 }
 
 fn positive(field: &'static str, value: f64) -> Result<f64, MapError> {
@@ -180,6 +183,7 @@ impl LocalMap {
             stamp,
             cap_m: extent_m.norm() as f32,
             stale: true,
+            ground_z_m: f64::NEG_INFINITY,
         };
         map.origin_idx = map.origin_for(&Vec3::zeros());
         map.update_esdf();
@@ -276,10 +280,28 @@ impl LocalMap {
         self.cell_of(p_enu_m).is_some()
     }
 
-    /// `true` when `p_enu_m` lies in an occupied cell (`false` outside the window).
+    /// `true` when `p_enu_m` lies in an occupied cell (`false` outside the window) or at or
+    /// below the ground plane ([`set_ground_z_m`](Self::set_ground_z_m), anywhere).
     pub fn is_occupied(&self, p_enu_m: &Vec3) -> bool {
-        self.cell_of(p_enu_m)
-            .is_some_and(|c| self.occ[self.idx(c)] == OCCUPIED)
+        p_enu_m.z <= self.ground_z_m
+            || self
+                .cell_of(p_enu_m)
+                .is_some_and(|c| self.occ[self.idx(c)] == OCCUPIED)
+    }
+
+    /// Sets the ground plane: every point with `z <= ground_z_m` (ENU, m) counts as occupied,
+    /// inside the window and beyond it, and the distance field reads at most the height above
+    /// it (see "The ground" in the module docs). `None` (or a non-finite value) removes it.
+    /// Takes effect at once (no ESDF update needed); never allocates.
+    pub fn set_ground_z_m(&mut self, ground_z_m: Option<f64>) {
+        self.ground_z_m = ground_z_m
+            .filter(|z| z.is_finite())
+            .unwrap_or(f64::NEG_INFINITY);
+    }
+
+    /// The ground plane's height (m), `None` when the map has none.
+    pub fn ground_z_m(&self) -> Option<f64> {
+        self.ground_z_m.is_finite().then_some(self.ground_z_m)
     }
 
     /// `Some(true)` when the cell is occupied, `None` for an index outside the window.

@@ -31,6 +31,17 @@
 //! window; obstacles outside the window are unknown to it. A non-finite query point reads
 //! `-cap` with a zero gradient (treated as deep inside an obstacle, so validation rejects it).
 //!
+//! ## The ground
+//! [`LocalMap::set_ground_z_m`] adds a ground plane: the half-space `z <= ground_z_m` is
+//! occupied everywhere (inside the window and beyond it). It is a term of the query, not cells
+//! of the grid: the field reads `min(esdf(p), p.z - ground_z_m)` (the distance to the union of
+//! the grid's obstacles and the ground, exact above both), with the gradient `+z` where the
+//! ground is the nearer. One subtraction and one compare per query, nothing to rebuild when the
+//! window moves; the grid, the ESDF transform and its cost are unchanged. A map has no ground
+//! until one is set; the stack's maps (`realtime::mapping`) set it at z = 0 of the take-off
+//! frame, so the optimiser keeps `d_min` above the ground and validation rejects any trajectory
+//! through it.
+//!
 //! ## The transform
 //! Exact squared Euclidean distances by separable passes: a binary pass along x, then a
 //! lower-envelope pass (Felzenszwalb & Huttenlocher, "Distance Transforms of Sampled
