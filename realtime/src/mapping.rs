@@ -10,6 +10,13 @@
 //!
 //! The copy of the master into the write buffer allocates (a `LocalMap` clone): that happens on
 //! the mapping thread only. The loop side allocates nothing.
+//!
+//! ## The ground
+//! Every map of the channel has a ground plane at [`GROUND_Z_M`] (z = 0 of the take-off frame:
+//! the stack flies in PX4's local frame, whose origin is where the vehicle started, on the
+//! ground), set before the first cloud, so the planner keeps its clearance above the ground and
+//! no trajectory goes through it even where the LiDAR has not seen the ground (or returns no
+//! ground points at all, as the simulated one does). See `planner::map` ("The ground").
 
 use planner::map::{LocalMap, MapConfig, MapError};
 use planner::Vec3;
@@ -124,12 +131,17 @@ pub struct MapView {
     maps_taken: u64,
 }
 
-/// A map channel: builder and view over four [`LocalMap`]s of `cfg` (allocated here).
+/// Height of the ground plane of the stack's maps in the take-off frame, m (ENU z).
+pub const GROUND_Z_M: f64 = 0.0;
+
+/// A map channel: builder and view over four [`LocalMap`]s of `cfg` (allocated here), each with
+/// the ground plane at [`GROUND_Z_M`].
 ///
 /// # Errors
 /// The map configuration is refused ([`MapError`]).
 pub fn map_channel(cfg: MapConfig) -> Result<(MapBuilder, MapView), MapError> {
-    let master = LocalMap::new(cfg)?;
+    let mut master = LocalMap::new(cfg)?;
+    master.set_ground_z_m(Some(GROUND_Z_M));
     let (writer, reader) = triple_buffer(master.clone(), master.clone(), master.clone());
     Ok((
         MapBuilder {
@@ -250,5 +262,25 @@ mod tests {
         assert!((d - 0.5).abs() < 0.15, "{d}");
         assert_eq!(b.push_point_cloud(&[], &Vec3::new(f64::NAN, 0.0, 0.0)), 0);
         assert_eq!(b.stats().refused, 1);
+    }
+
+    #[test]
+    fn every_map_of_the_channel_has_the_ground_before_and_after_a_cloud() {
+        let cfg = MapConfig {
+            size_m: Vec3::new(4.0, 4.0, 4.0),
+            resolution_m: 0.1,
+            inflation_m: 0.0,
+        };
+        let (mut b, mut v) = map_channel(cfg).expect("map");
+        // before the first publication: the view's initial buffer
+        assert_eq!(v.map().ground_z_m(), Some(GROUND_Z_M));
+        let (d, g) = v.map().distance_and_gradient(&Vec3::new(0.0, 0.0, 0.3));
+        assert!((d - 0.3).abs() < 1e-12 && g == Vec3::z(), "{d} {g}");
+        assert!(v.map().distance(&Vec3::new(0.0, 0.0, -0.5)) < 0.0);
+        b.push_point_cloud(&[Vec3::new(20.0, 0.0, 1.0)], &Vec3::new(20.0, 0.0, 1.0));
+        assert!(v.refresh());
+        assert_eq!(v.map().ground_z_m(), Some(GROUND_Z_M));
+        assert!(v.map().is_occupied(&Vec3::new(20.0, 1.0, -0.01)));
+        assert!((v.map().distance(&Vec3::new(21.0, 1.0, 0.2)) - 0.2).abs() < 1e-12);
     }
 }

@@ -51,6 +51,10 @@ impl Phase {
     }
 }
 
+/// The geofence's floor when `failsafe.fence_min_altitude_m` is absent: 0.5 m above the start
+/// position (the take-off point, on the ground), m.
+pub const DEFAULT_FENCE_MIN_ALTITUDE_M: f64 = 0.5;
+
 /// Mission parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MissionParams {
@@ -67,6 +71,10 @@ pub struct MissionParams {
     /// Geofence: highest point of a reference above the start position, m
     /// (`failsafe.fence_max_altitude_m`; infinite: none).
     pub fence_max_altitude_m: f64,
+    /// Geofence: lowest point of a reference above the start position, m
+    /// (`failsafe.fence_min_altitude_m`, default [`DEFAULT_FENCE_MIN_ALTITUDE_M`]; minus
+    /// infinity: none). The landing is not a reference and is not cut by it.
+    pub fence_min_altitude_m: f64,
     /// Geofence: farthest horizontal distance of a reference point from the start position, m
     /// (`failsafe.fence_radius_m`; infinite: none).
     pub fence_radius_m: f64,
@@ -81,6 +89,7 @@ impl Default for MissionParams {
             hover_at_end_s: 2.0,
             land_at_end: true,
             fence_max_altitude_m: f64::INFINITY,
+            fence_min_altitude_m: DEFAULT_FENCE_MIN_ALTITUDE_M,
             fence_radius_m: f64::INFINITY,
         }
     }

@@ -46,6 +46,10 @@ pub fn executive_params(cfg: &Config, mission: MissionParams) -> ExecutiveParams
                 .failsafe
                 .fence_max_altitude_m
                 .unwrap_or(mission.fence_max_altitude_m),
+            fence_min_altitude_m: cfg
+                .failsafe
+                .fence_min_altitude_m
+                .unwrap_or(mission.fence_min_altitude_m),
             fence_radius_m: cfg
                 .failsafe
                 .fence_radius_m

@@ -233,6 +233,75 @@ fn references_are_cut_at_the_geofence_and_refused_when_they_start_outside_it() {
 }
 
 #[test]
+fn references_are_cut_at_the_fence_floor_and_the_landing_is_not() {
+    let mut p = params();
+    assert_eq!(
+        p.mission.fence_min_altitude_m,
+        realtime::mission::DEFAULT_FENCE_MIN_ALTITUDE_M,
+        "a floor by default"
+    );
+    p.mission.fence_min_altitude_m = 0.5;
+    let mut w = World::with_params(p);
+    // an imagined descent into the ground: z = 2.0, 1.75, .., -1.0; cut after its last point at
+    // or above 0.5 m (2.0, 1.75, 1.5, 1.25, 1.0, 0.75, 0.5)
+    let dive: Vec<Vec3> = (0..13)
+        .map(|i| Vec3::new(0.5 * i as f64, 0.0, 2.0 - 0.25 * i as f64))
+        .collect();
+    w.offer(&dive, 1);
+    let r = w.exec.reference().expect("taken");
+    assert_eq!(r.points().len(), 7);
+    assert!(r.points().iter().all(|q| q.z >= 0.5));
+    assert_eq!(w.exec.counters().references_fenced, 1);
+    let mut min_z = f64::INFINITY;
+    let mut airborne = false;
+    for _ in 0..3_000 {
+        w.tick();
+        airborne |= w.p.z > 1.9;
+        if airborne {
+            min_z = min_z.min(w.p.z);
+        }
+    }
+    assert!(airborne, "took off");
+    assert!(min_z >= 0.5 - 1e-6, "flew below the floor: {min_z} m");
+    assert!(min_z < 0.6, "flew the cut reference to its end: {min_z} m");
+    // issue 12's path ([0,0,2], [3,0,-5], [6,0,-10]) leaves the fence at its second point:
+    // refused, the reference in force stays
+    w.offer(
+        &[
+            Vec3::new(0.0, 0.0, 2.0),
+            Vec3::new(3.0, 0.0, -5.0),
+            Vec3::new(6.0, 0.0, -10.0),
+        ],
+        2,
+    );
+    assert_eq!(w.exec.reference().expect("kept").seq, 1);
+    let c = w.exec.counters();
+    assert_eq!((c.references, c.references_fenced), (1, 2));
+    // a floor below the take-off point (a start on a roof) lets the descent through
+    let mut p = params();
+    p.mission.fence_min_altitude_m = -5.0;
+    let mut w = World::with_params(p);
+    w.offer(&dive, 1);
+    assert_eq!(
+        w.exec.reference().expect("taken").points().len(),
+        dive.len()
+    );
+    // the landing is no reference: its line goes down to the start altitude through the floor
+    let mut p = params();
+    p.mission.land_at_end = true;
+    let mut w = World::with_params(p);
+    w.offer(&[Vec3::new(0.0, 0.0, 2.0), Vec3::new(2.0, 0.0, 1.0)], 1);
+    let mut landing_z = f64::INFINITY;
+    for _ in 0..4_000 {
+        w.tick();
+        if w.exec.phase() == Phase::Landing {
+            landing_z = landing_z.min(w.p.z);
+        }
+    }
+    assert!(landing_z < 0.05, "the landing stopped at {landing_z} m");
+}
+
+#[test]
 fn replans_every_k_ticks_and_samples_every_tick() {
     let mut w = World::following();
     let c0 = w.exec.counters();

@@ -242,6 +242,10 @@ pub struct FailsafeSection {
     /// Geofence for references: highest point above the start position, m (absent: none).
     #[serde(default)]
     pub fence_max_altitude_m: Option<f64>,
+    /// Geofence for references: lowest point above the start position, m (absent: 0.5 m,
+    /// [`crate::mission::DEFAULT_FENCE_MIN_ALTITUDE_M`]).
+    #[serde(default)]
+    pub fence_min_altitude_m: Option<f64>,
     /// Geofence for references: horizontal radius around the start position, m (absent: none).
     #[serde(default)]
     pub fence_radius_m: Option<f64>,
@@ -369,6 +373,19 @@ impl Config {
             return Err(err(
                 "link.require_signed",
                 "= true needs link.signing_key_file".to_string(),
+            ));
+        }
+        let fs = &self.failsafe;
+        let floor_m = fs
+            .fence_min_altitude_m
+            .unwrap_or(crate::mission::DEFAULT_FENCE_MIN_ALTITUDE_M);
+        if fs.fence_max_altitude_m.is_some_and(|top| floor_m >= top) {
+            return Err(err(
+                "failsafe.fence_min_altitude_m",
+                format!(
+                    "= {floor_m} m is not below failsafe.fence_max_altitude_m = {} m; the floor must be lower than the ceiling",
+                    fs.fence_max_altitude_m.unwrap_or(f64::INFINITY)
+                ),
             ));
         }
         for prov in &self.inference.providers {

@@ -490,6 +490,15 @@ pub const SCHEMA: &[Param] = &[
         "references are cut where they rise above this height over the start (absent: no limit)",
     ),
     p(
+        "failsafe.fence_min_altitude_m",
+        Float,
+        "m",
+        -100.0,
+        100.0,
+        false,
+        "references are cut where they descend below this height over the start (absent: 0.5; negative: below the take-off point)",
+    ),
+    p(
         "failsafe.fence_radius_m",
         Float,
         "m",

@@ -179,3 +179,46 @@ fn budget_must_fit_the_replan_period() {
     assert_eq!(e.key, "loop.replan_budget_ms");
     assert!(e.to_string().contains("allowed range"), "{e}");
 }
+
+#[test]
+fn the_fence_floor_has_a_range_a_default_and_stays_below_the_ceiling() {
+    let cfg = Config::from_toml_str(&base(), "sim.toml").expect("sim.toml");
+    assert_eq!(cfg.failsafe.fence_min_altitude_m, Some(0.5));
+    // absent: the default floor, 0.5 m over the start
+    let text = set(&base(), "fence_min_altitude_m", None);
+    let cfg = Config::from_toml_str(&text, "t.toml").expect("floor absent");
+    assert_eq!(cfg.failsafe.fence_min_altitude_m, None);
+    let mission =
+        crate::params::executive_params(&cfg, crate::mission::MissionParams::default()).mission;
+    assert_eq!(
+        mission.fence_min_altitude_m,
+        crate::mission::DEFAULT_FENCE_MIN_ALTITUDE_M
+    );
+    assert_eq!(mission.fence_min_altitude_m, 0.5);
+    // out of range: the key, the unit and the range
+    let text = set(
+        &base(),
+        "fence_min_altitude_m",
+        Some("fence_min_altitude_m = -500"),
+    );
+    let e = Config::from_toml_str(&text, "t.toml").expect_err("out of range");
+    assert_eq!(e.key, "failsafe.fence_min_altitude_m");
+    assert!(e.to_string().contains("-100 ..= 100 m"), "{e}");
+    // at or above the ceiling (15 m in sim.toml)
+    let text = set(
+        &base(),
+        "fence_min_altitude_m",
+        Some("fence_min_altitude_m = 15.0"),
+    );
+    let e = Config::from_toml_str(&text, "t.toml").expect_err("floor at the ceiling");
+    assert_eq!(e.key, "failsafe.fence_min_altitude_m");
+    assert!(e.to_string().contains("fence_max_altitude_m"), "{e}");
+    // below the take-off point is allowed (a start on a roof)
+    let text = set(
+        &base(),
+        "fence_min_altitude_m",
+        Some("fence_min_altitude_m = -5.0"),
+    );
+    let cfg = Config::from_toml_str(&text, "t.toml").expect("negative floor");
+    assert_eq!(cfg.failsafe.fence_min_altitude_m, Some(-5.0));
+}

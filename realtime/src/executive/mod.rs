@@ -311,16 +311,19 @@ impl<B: PlanBackend> Executive<B> {
     }
 
     /// Takes in a new reference (the driver copies it out of the mailbox); it is planned along
-    /// at the next tick. The geofence (`MissionParams::fence_*`, around the start position, or
-    /// the origin before take-off) cuts it before its first point outside; one left with fewer
-    /// than two points (it starts outside, or leaves the fence at once) is refused and the
-    /// reference in force stays — a single point would end the mission. Both are counted in
-    /// `references_fenced`.
+    /// at the next tick. The geofence (`MissionParams::fence_*`: ceiling, floor and radius
+    /// around the start position, or the origin before take-off) cuts it before its first point
+    /// outside; one left with fewer than two points (it starts outside, or leaves the fence at
+    /// once) is refused and the reference in force stays — a single point would end the
+    /// mission. Both are counted in `references_fenced`. The landing (the `Landing` phase's
+    /// line to the start altitude and PX4's LAND) is not a reference and is not cut.
     pub fn offer_reference(&mut self, reference: &Reference, now_ns: u64) {
         let m = &self.params.mission;
         let home = self.start_p_enu_m.unwrap_or_else(Vec3::zeros);
         let inside = |p: &Vec3| {
-            p.z - home.z <= m.fence_max_altitude_m
+            let h = p.z - home.z;
+            h <= m.fence_max_altitude_m
+                && h >= m.fence_min_altitude_m
                 && (p.xy() - home.xy()).norm() <= m.fence_radius_m
         };
         let pts = reference.points();
