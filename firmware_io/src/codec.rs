@@ -255,6 +255,12 @@ impl FrameParser {
         self.end = 0;
     }
 
+    /// Drops the next `n` buffered bytes (at most what is buffered), e.g. a start byte whose
+    /// frame can never complete because its datagram ended.
+    pub fn skip(&mut self, n: usize) {
+        self.start += n.min(self.end - self.start);
+    }
+
     /// Bytes buffered and not yet parsed.
     pub fn buffered(&self) -> usize {
         self.end - self.start

@@ -9,7 +9,7 @@
 //! - [`Offboard`] (`offboard.rs`): the pure OFFBOARD state machine (prestream, set mode, arm,
 //!   active, loss detection, land).
 //! - [`Setpoint`] (`setpoint.rs`), [`VehicleState`] (`state.rs`), decode in `telemetry.rs`,
-//!   frame conversions in `frames.rs`, heartbeat/health in `heartbeat.rs`, `.tlog` reading in `tlog.rs`.
+//!   the UDP peer rule in `peer.rs`, frame conversions in `frames.rs`, heartbeat/health in `heartbeat.rs`, `.tlog` reading in `tlog.rs`.
 //!
 //! ## Frames
 //! Everything that leaves this crate is ENU (world) / FLU (body). PX4's NED/FRD exists only inside
@@ -28,6 +28,7 @@ pub mod frames;
 pub mod heartbeat;
 pub mod link;
 pub mod offboard;
+pub mod peer;
 pub mod setpoint;
 pub mod state;
 pub mod telemetry;

@@ -10,6 +10,8 @@
 use std::net::SocketAddr;
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use crate::peer::Offer;
+
 use mavlink::dialects::common::{MavCmd, MavMessage, COMMAND_LONG_DATA};
 
 use crate::codec::{
@@ -54,6 +56,16 @@ pub struct LinkStats {
     pub replayed: u64,
     /// Autopilot frames missing according to the sequence numbers.
     pub seq_lost: u64,
+    /// Valid autopilot frames from a UDP sender that is not the locked peer and may not become it
+    /// (ignored: neither applied to the state nor allowed to redirect our stream; see
+    /// [`crate::peer`]).
+    pub peer_refused: u64,
+    /// Times the UDP peer moved to another address (a signed frame, or an unsigned one after the
+    /// old peer fell silent).
+    pub peer_moves: u64,
+    /// Bytes of incomplete frames dropped at the end of a UDP datagram (a frame never continues
+    /// into the next datagram).
+    pub truncated_bytes: u64,
     /// Frames sent.
     pub tx_frames: u64,
     /// Frames not sent: no peer yet, device gone or busy.
@@ -155,6 +167,9 @@ impl Link {
     /// Drains what is available (at most [`MAX_READS_PER_POLL`] reads) without blocking and
     /// decodes it into `state`; returns the number of autopilot messages applied. Also retries a
     /// vanished serial device.
+    ///
+    /// UDP: every datagram is parsed on its own and its frames are credited to its sender only
+    /// (the peer rule is in [`crate::peer`]). Serial: one byte stream, one parser.
     pub fn poll(&mut self, now_ns: u64, state: &mut VehicleState) -> usize {
         if self.transport.maintain(now_ns) {
             self.stats.reconnects += 1;
@@ -172,22 +187,73 @@ impl Link {
                 }
                 Recv::Data(n) => {
                     self.stats.rx_bytes += n as u64;
-                    let mut off = 0;
-                    while off < n {
-                        let took = self.parser.push(&self.rx[off..n]);
-                        off += took;
-                        applied += self.drain(now_ns, state);
-                        if took == 0 && self.parser.buffered() == 0 {
-                            break;
-                        }
-                    }
+                    applied += self.ingest(n, None, now_ns, state);
+                }
+                Recv::Datagram(n, from) => {
+                    self.stats.rx_bytes += n as u64;
+                    applied += self.ingest(n, Some(from), now_ns, state);
                 }
             }
         }
         applied
     }
 
-    fn drain(&mut self, now_ns: u64, state: &mut VehicleState) -> usize {
+    /// Parses one UDP datagram from `from` exactly as [`Link::poll`] does after `recv_from`
+    /// (the socket is not read): for fuzzing and tests of the peer rule. Datagrams longer than
+    /// the receive buffer are cut as the socket would cut them.
+    pub fn ingest_datagram(
+        &mut self,
+        from: SocketAddr,
+        datagram: &[u8],
+        now_ns: u64,
+        state: &mut VehicleState,
+    ) -> usize {
+        let n = datagram.len().min(RX_CHUNK);
+        self.rx[..n].copy_from_slice(&datagram[..n]);
+        self.stats.rx_bytes += n as u64;
+        self.ingest(n, Some(from), now_ns, state)
+    }
+
+    /// The UDP peer our frames go to (`None` before the autopilot was heard, and for serial).
+    pub fn peer(&self) -> Option<SocketAddr> {
+        self.transport.peer()
+    }
+
+    /// Parses `self.rx[..n]`. With `from` (one UDP datagram) the parser starts empty and ends
+    /// empty: a frame cut at the end of the datagram is dropped, never completed by the next one.
+    fn ingest(
+        &mut self,
+        n: usize,
+        from: Option<SocketAddr>,
+        now_ns: u64,
+        state: &mut VehicleState,
+    ) -> usize {
+        if from.is_some() {
+            self.parser.reset();
+        }
+        let mut applied = 0;
+        let mut off = 0;
+        while off < n {
+            let took = self.parser.push(&self.rx[off..n]);
+            off += took;
+            applied += self.drain(from, now_ns, state);
+            if took == 0 && self.parser.buffered() == 0 {
+                break;
+            }
+        }
+        if from.is_some() {
+            // What is left waits for bytes that will never come: a false start byte or a cut
+            // frame. Skip one byte at a time so frames behind a false start are still found.
+            while self.parser.buffered() > 0 {
+                self.parser.skip(1);
+                self.stats.truncated_bytes += 1;
+                applied += self.drain(from, now_ns, state);
+            }
+        }
+        applied
+    }
+
+    fn drain(&mut self, from: Option<SocketAddr>, now_ns: u64, state: &mut VehicleState) -> usize {
         let mut applied = 0;
         while let Some(p) = self.parser.next_frame() {
             match p {
@@ -198,15 +264,34 @@ impl Link {
                 },
                 Parsed::Frame(f) => {
                     self.stats.rx_frames += 1;
-                    if !accept_signature(&self.cfg.signing, &mut self.streams, &mut self.stats, &f)
-                    {
-                        continue;
-                    }
+                    let signed = match accept_signature(
+                        &self.cfg.signing,
+                        &mut self.streams,
+                        &mut self.stats,
+                        &f,
+                    ) {
+                        Verdict::Rejected => continue,
+                        Verdict::Unsigned => false,
+                        Verdict::Signed => true,
+                    };
                     if f.system_id() != self.cfg.autopilot_system_id
                         || f.component_id() != self.cfg.autopilot_component_id
                     {
                         self.stats.ignored_foreign += 1;
                         continue;
+                    }
+                    if let Some(from) = from {
+                        match self.transport.offer_peer(from, signed, now_ns) {
+                            Offer::Peer => {}
+                            Offer::Moved => {
+                                self.stats.peer_moves += 1;
+                                self.last_seq = None;
+                            }
+                            Offer::Refused => {
+                                self.stats.peer_refused += 1;
+                                continue;
+                            }
+                        }
                     }
                     if let Some(prev) = self.last_seq {
                         let gap = f.sequence().wrapping_sub(prev).wrapping_sub(1);
@@ -215,7 +300,6 @@ impl Link {
                         }
                     }
                     self.last_seq = Some(f.sequence());
-                    self.transport.confirm_peer();
                     state.last_rx_ns = Some(now_ns);
                     match f.decode() {
                         Ok(msg) => {
@@ -342,24 +426,40 @@ impl Link {
     }
 }
 
-/// Signature policy: returns whether the frame is accepted, counting rejections.
+/// What the signature policy made of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// Rejected (counted in the stats).
+    Rejected,
+    /// Accepted without a signature (signing not configured, or not required).
+    Unsigned,
+    /// Accepted with a valid signature whose timestamp advanced its stream.
+    Signed,
+}
+
+/// Signature policy: whether the frame is accepted and how, counting rejections.
+///
+/// Without signing configured a signature block is not checked (we hold no key), so the frame
+/// counts as unsigned.
 fn accept_signature(
     signing: &Option<SigningSetup>,
     streams: &mut [SignStream; SIGN_STREAMS],
     stats: &mut LinkStats,
     f: &RawFrame<'_>,
-) -> bool {
-    let Some(s) = signing else { return true };
+) -> Verdict {
+    let Some(s) = signing else {
+        return Verdict::Unsigned;
+    };
     let Some(block) = f.signature_block() else {
         if s.require_signed {
             stats.unsigned_rejected += 1;
-            return false;
+            return Verdict::Rejected;
         }
-        return true;
+        return Verdict::Unsigned;
     };
     if block[7..13] != signature_of(f.bytes(), &s.key) {
         stats.bad_signature += 1;
-        return false;
+        return Verdict::Rejected;
     }
     let link_id = block[0];
     let mut ts_bytes = [0u8; 8];
@@ -372,10 +472,10 @@ fn accept_signature(
     {
         if ts <= st.ts {
             stats.replayed += 1;
-            return false;
+            return Verdict::Rejected;
         }
         st.ts = ts;
-        return true;
+        return Verdict::Signed;
     }
     // New stream: take a free slot, else the one with the oldest timestamp.
     let slot = match streams.iter().position(|st| !st.used) {
@@ -394,5 +494,5 @@ fn accept_signature(
         link_id,
         ts,
     };
-    true
+    Verdict::Signed
 }

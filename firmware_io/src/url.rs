@@ -9,6 +9,7 @@ use std::os::fd::{FromRawFd, IntoRawFd};
 use std::time::Duration;
 
 use crate::error::LinkError;
+use crate::peer::{Offer, PeerLock};
 
 /// A parsed connection string.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -72,7 +73,10 @@ impl LinkUrl {
 
 /// Result of one non-blocking receive.
 pub(crate) enum Recv {
+    /// Serial: `n` more bytes of the stream.
     Data(usize),
+    /// UDP: one whole datagram of `n` bytes from this sender.
+    Datagram(usize, SocketAddr),
     Empty,
     Disconnected,
 }
@@ -82,9 +86,7 @@ const SERIAL_RETRY_NS: u64 = 200_000_000;
 pub(crate) enum Transport {
     Udp {
         sock: UdpSocket,
-        peer: Option<SocketAddr>,
-        fixed_peer: bool,
-        last_from: Option<SocketAddr>,
+        lock: PeerLock,
     },
     Serial {
         device: String,
@@ -128,9 +130,7 @@ impl Transport {
                 sock.set_nonblocking(true).map_err(io(addr.to_string()))?;
                 Ok(Self::Udp {
                     sock,
-                    peer: None,
-                    fixed_peer: false,
-                    last_from: None,
+                    lock: PeerLock::learning(),
                 })
             }
             LinkUrl::UdpOut(addr) => {
@@ -143,9 +143,7 @@ impl Transport {
                 sock.set_nonblocking(true).map_err(io(addr.to_string()))?;
                 Ok(Self::Udp {
                     sock,
-                    peer: Some(*addr),
-                    fixed_peer: true,
-                    last_from: None,
+                    lock: PeerLock::fixed(*addr),
                 })
             }
             LinkUrl::Serial { device, baud } => {
@@ -174,17 +172,20 @@ impl Transport {
         }
     }
 
-    /// `udpin`: the sender of the datagram being parsed sent a valid autopilot frame, so it
-    /// becomes (or stays) the peer we send to. Foreign senders never redirect our stream.
-    pub(crate) fn confirm_peer(&mut self) {
-        if let Self::Udp {
-            peer,
-            fixed_peer: false,
-            last_from: Some(from),
-            ..
-        } = self
-        {
-            *peer = Some(*from);
+    /// UDP: `from` sent a frame that passed every check; the peer lock decides whether it is
+    /// (or becomes) the peer. Serial has one peer: always [`Offer::Peer`].
+    pub(crate) fn offer_peer(&mut self, from: SocketAddr, signed: bool, now_ns: u64) -> Offer {
+        match self {
+            Self::Udp { lock, .. } => lock.offer(from, signed, now_ns),
+            Self::Serial { .. } => Offer::Peer,
+        }
+    }
+
+    /// UDP: where our frames go now.
+    pub(crate) fn peer(&self) -> Option<SocketAddr> {
+        match self {
+            Self::Udp { lock, .. } => lock.peer(),
+            Self::Serial { .. } => None,
         }
     }
 
@@ -210,13 +211,8 @@ impl Transport {
 
     pub(crate) fn recv(&mut self, buf: &mut [u8], now_ns: u64) -> Recv {
         match self {
-            Self::Udp {
-                sock, last_from, ..
-            } => match sock.recv_from(buf) {
-                Ok((n, from)) => {
-                    *last_from = Some(from);
-                    Recv::Data(n)
-                }
+            Self::Udp { sock, .. } => match sock.recv_from(buf) {
+                Ok((n, from)) => Recv::Datagram(n, from),
                 Err(_) => Recv::Empty,
             },
             Self::Serial {
@@ -254,9 +250,9 @@ impl Transport {
     /// the device would block.
     pub(crate) fn send(&mut self, bytes: &[u8], now_ns: u64) -> Result<bool, std::io::Error> {
         match self {
-            Self::Udp { sock, peer, .. } => match peer {
+            Self::Udp { sock, lock } => match lock.peer() {
                 None => Ok(false),
-                Some(p) => match sock.send_to(bytes, *p) {
+                Some(p) => match sock.send_to(bytes, p) {
                     Ok(_) => Ok(true),
                     Err(e)
                         if e.kind() == ErrorKind::WouldBlock

@@ -119,18 +119,43 @@ fn optional_signing_accepts_unsigned_but_not_wrongly_signed() {
         require_signed: false,
     }));
     let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
-    for i in 0..3 {
-        plain.send_message(&hb, i).unwrap();
-        wrong.send_message(&hb, i).unwrap();
-        good.send_message(&hb, i).unwrap();
-    }
     let clock = common::Clock::new();
     let mut state = VehicleState::default();
-    while link.stats().rx_frames < 9 && clock.now_ns() < 5_000_000_000 {
-        link.poll(clock.now_ns(), &mut state);
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    assert_eq!(state.heartbeat.count, 6);
+    let mut frames = 0;
+    let mut deliver = |from: &mut Link, link: &mut Link, state: &mut VehicleState| {
+        for i in 0..3 {
+            from.send_message(&hb, clock.now_ns() + i).unwrap();
+        }
+        frames += 3;
+        while link.stats().rx_frames < frames && clock.now_ns() < 5_000_000_000 {
+            link.poll(clock.now_ns(), state);
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    };
+    // Unsigned frames are accepted: the plain sender becomes the peer.
+    deliver(&mut plain, &mut link, &mut state);
+    assert_eq!(state.heartbeat.count, 3);
+    assert_eq!(
+        link.peer(),
+        plain
+            .local_addr()
+            .map(|a| ([127, 0, 0, 1], a.port()).into())
+    );
+    // Wrongly signed frames are rejected whoever sends them.
+    deliver(&mut wrong, &mut link, &mut state);
+    assert_eq!(state.heartbeat.count, 3);
     assert_eq!(link.stats().bad_signature, 3);
+    // A correctly signed frame takes the lock at once ...
+    deliver(&mut good, &mut link, &mut state);
+    assert_eq!(state.heartbeat.count, 6);
+    assert_eq!(link.stats().peer_moves, 1);
+    assert_eq!(
+        link.peer(),
+        good.local_addr().map(|a| ([127, 0, 0, 1], a.port()).into())
+    );
+    // ... and from then on only a signed frame can move it: the plain sender is refused.
+    deliver(&mut plain, &mut link, &mut state);
+    assert_eq!(state.heartbeat.count, 6);
+    assert_eq!(link.stats().peer_refused, 3);
     assert_eq!(link.stats().unsigned_rejected, 0);
 }
