@@ -2,7 +2,7 @@
 //!
 //! ## Overview
 //! Path similarity (DTW, nDTW), time-aligned tracking RMSE, clearance and collisions against a
-//! distance function, success per category, and the SLAM-style pose-sequence errors ATE (after an
+//! distance function, ground contacts outside take-off and landing, success per category, and the SLAM-style pose-sequence errors ATE (after an
 //! optional Umeyama/Horn alignment) and RPE (translation and rotation over a fixed delta).
 //!
 //! ## Definitions
@@ -113,6 +113,31 @@ pub fn collision_count(
     let mut inside = false;
     for p in path {
         let now = distance_m(p) < radius_m;
+        if now && !inside {
+            count += 1;
+        }
+        inside = now;
+    }
+    count
+}
+
+/// Whether the ground is a collision in `phase`: only while the stack flies the mission above
+/// it (`Follow`, `HoverAtEnd`). Standing on the ground before and during the take-off, the
+/// landing (PX4's LAND), after it, and whatever PX4 or the pilot does once OFFBOARD is lost
+/// (`Stopped`) are not counted.
+pub fn ground_is_collision(phase: realtime::mission::Phase) -> bool {
+    use realtime::mission::Phase;
+    matches!(phase, Phase::Follow | Phase::HoverAtEnd)
+}
+
+/// Number of ground contacts: contiguous runs of samples where the vehicle touches the ground
+/// (`on_ground`) in a phase where that is a collision (`counted`, see
+/// [`ground_is_collision`]), each run counting once.
+pub fn ground_contact_count(samples: impl IntoIterator<Item = (bool, bool)>) -> usize {
+    let mut count = 0;
+    let mut inside = false;
+    for (on_ground, counted) in samples {
+        let now = on_ground && counted;
         if now && !inside {
             count += 1;
         }

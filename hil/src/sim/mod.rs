@@ -5,8 +5,14 @@
 //! ## One step (lockstep, one thread)
 //! simulated PX4 physics + telemetry out -> clock advances one tick -> LiDAR scan into the
 //! stack's map (10 Hz) -> `Stack::step` (link poll, OFFBOARD protocol, planner tick, setpoint
-//! out) -> simulated PX4 reads the setpoint. Ground truth (position, velocity, clearance) is
-//! recorded every tick for the metrics.
+//! out) -> simulated PX4 reads the setpoint. Ground truth (position, velocity, clearance, ground
+//! contact, the stack's phase) is recorded every tick for the metrics.
+//!
+//! ## Collisions
+//! Entries into an obstacle inflated by [`VEHICLE_RADIUS_M`] while airborne, plus ground
+//! contacts: the simulated vehicle on the ground (PX4 SIH's flat ground at the start altitude)
+//! while the stack flies the mission (`Follow`, `HoverAtEnd`), see
+//! [`metrics::ground_is_collision`]. Take-off from the ground and the landing are not counted.
 //!
 //! Loopback UDP delivers a datagram before `send` returns on Linux, so in practice each side sees
 //! the other's messages in the same step; a late datagram is simply read one step later.
@@ -496,6 +502,8 @@ impl SimRun {
         tr.setpoint_enu_m
             .push(status.last_setpoint.map(|s| s.p_enu_m + self.start));
         tr.clearance_m.push(self.world.clearance_m(&p_world));
+        tr.on_ground.push(truth.on_ground);
+        tr.phase.push(status.phase);
         self.step += 1;
         Ok(())
     }
@@ -555,8 +563,16 @@ impl SimRun {
             .copied()
             .filter(|p| p.z - start.z > 0.3)
             .collect();
+        let ground_contacts = metrics::ground_contact_count(
+            trace
+                .on_ground
+                .iter()
+                .zip(&trace.phase)
+                .map(|(&g, &ph)| (g, metrics::ground_is_collision(ph))),
+        );
         let collisions =
-            metrics::collision_count(&airborne, |p| world.clearance_m(p), VEHICLE_RADIUS_M);
+            metrics::collision_count(&airborne, |p| world.clearance_m(p), VEHICLE_RADIUS_M)
+                + ground_contacts;
         let min_clearance_m =
             metrics::min_clearance_m(&airborne, |p| world.clearance_m(p)).unwrap_or(f64::INFINITY);
         let goal_error_m = trace
@@ -620,7 +636,9 @@ impl SimRun {
                 summary.status.phase.name()
             )
         } else if collisions > 0 {
-            format!("{collisions} collision(s), min clearance {min_clearance_m:.2} m")
+            format!(
+                "{collisions} collision(s) ({ground_contacts} with the ground), min clearance {min_clearance_m:.2} m"
+            )
         } else if !reached_in_time {
             format!(
                 "goal missed by {goal_error_m:.2} m (radius {} m)",
@@ -645,6 +663,7 @@ impl SimRun {
             success: failure.is_empty(),
             failure,
             collisions,
+            ground_contacts,
             min_clearance_m,
             goal_error_m,
             ndtw,

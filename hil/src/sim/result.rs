@@ -20,6 +20,10 @@ pub struct FlightTrace {
     pub setpoint_enu_m: Vec<Option<Vector3<f64>>>,
     /// Clearance of the true position to the nearest obstacle, m.
     pub clearance_m: Vec<f64>,
+    /// The vehicle rests on (or hit) the simulated ground.
+    pub on_ground: Vec<bool>,
+    /// The mission phase the stack reported.
+    pub phase: Vec<realtime::mission::Phase>,
     /// The reference polyline fed to the stack (world ENU), m.
     pub reference_enu_m: Vec<Vector3<f64>>,
     /// Time the vehicle entered the Follow phase, s.
@@ -39,8 +43,12 @@ pub struct ScenarioResult {
     pub success: bool,
     /// Why it failed ("" on success).
     pub failure: String,
-    /// Collisions (entries into obstacles inflated by the vehicle radius).
+    /// Collisions: entries into obstacles inflated by the vehicle radius, plus ground contacts.
     pub collisions: usize,
+    /// Of `collisions`, the ground contacts: the vehicle touched the ground while the stack flew
+    /// the mission (`Follow`, `HoverAtEnd`; not the take-off or the landing, see
+    /// [`crate::metrics::ground_is_collision`]).
+    pub ground_contacts: usize,
     /// Minimum clearance of the true path, m (infinite when no obstacle exists).
     pub min_clearance_m: f64,
     /// Closest approach to the goal, m.
