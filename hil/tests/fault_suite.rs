@@ -1,9 +1,12 @@
 //! The fault-injection suite (issue 8): every case flown against the simulated PX4, the table
 //! printed, every case asserted. The flight logs are checked with pyulog (the independent
-//! reader) when `<workspace root>/.venv/bin/python` exists; skipped with a message otherwise.
+//! reader) when `<workspace root>/.venv/bin/python` exists; skipped with a message otherwise (a
+//! failure with `CI=true`, see `tests/src/oracle.rs`).
+
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
 
 use hil::faults::{fault_table, run_fault_suite, FaultKind, FaultOptions, MAX_REACTION_S};
-use std::path::Path;
 
 /// Cases that fail because of a bug elsewhere, with the reference and the symptom every one of
 /// their failures must show. The suite still runs them and the test asserts they fail for that
@@ -14,18 +17,9 @@ const KNOWN_FAILURES: &[(FaultKind, &str, &[&str])] = &[];
 
 #[test]
 fn fault_suite_every_case_reacts_in_time_without_collision() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let python = root.join(".venv/bin/python");
+    // Without it the flight logs are written but not checked with pyulog.
+    let python = oracle::python();
     let logs = tempfile::tempdir().expect("temp dir");
-    let python = if python.exists() {
-        Some(python)
-    } else {
-        println!(
-            "{} absent: flight logs are written but not checked with pyulog",
-            python.display()
-        );
-        None
-    };
     let opts = FaultOptions {
         log_dir: Some(logs.path().to_path_buf()),
         python: python.clone(),

@@ -1,6 +1,9 @@
 //! Calibration: the simulated PX4 responds like the real PX4 SITL (SIH) of
 //! `../shared/data/px4_response`, within 25 % on every figure that repeats from flight to flight.
 
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
+
 use hil::px4sim::response::{comparison, load_px4_response, replay_into_sim, response_figures};
 use hil::px4sim::{NoiseConfig, SimPx4Config};
 use std::path::{Path, PathBuf};
@@ -12,12 +15,11 @@ fn data_dir() -> Option<PathBuf> {
         .unwrap_or_else(|| {
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/px4_response")
         });
-    if d.join("setpoints.csv").exists() {
-        Some(d)
-    } else {
-        eprintln!("SKIP: {} not found", d.display());
-        None
-    }
+    oracle::require(
+        d.join("setpoints.csv"),
+        "the shared data set; or set PX4_RESPONSE_DIR",
+    )
+    .map(|_| d)
 }
 
 fn json_num(v: &serde_json::Value, path: &[&str]) -> Option<f64> {

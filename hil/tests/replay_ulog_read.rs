@@ -94,14 +94,9 @@ fn values_equal_the_px4_ulog_crate() {
 
 #[test]
 fn nav_state_and_validity_equal_pyulog() {
-    let py = replay_common::root().join(".venv/bin/python");
-    if !py.exists() {
-        eprintln!(
-            "skipping: {} absent (scripts/setup installs pyulog)",
-            py.display()
-        );
+    let Some(py) = replay_common::oracle::python() else {
         return;
-    }
+    };
     // Line 1: nav_state as timestamp:value; line 2: xy_valid, z_valid counts of
     // vehicle_local_position instance 0.
     let script = "import sys\nfrom pyulog import ULog\n\

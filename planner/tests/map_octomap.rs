@@ -2,6 +2,9 @@
 //! counts and bounds against the independent check in ../shared/data/README.md, corrupt
 //! inputs, and loading into a LocalMap window.
 
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
+
 use std::path::Path;
 
 use planner::map::octomap::{read_bt, OctoMapError};
@@ -37,11 +40,10 @@ fn counts_and_bounds_match_the_independent_reader() {
 
 #[test]
 fn the_copy_in_shared_data_is_the_same_file() {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/maps/octomap_geb079.bt");
-    match std::fs::read(&p) {
-        Ok(b) => assert_eq!(b, fixture()),
-        Err(_) => println!("skipping: {} absent", p.display()),
-    }
+    let Some(p) = oracle::shared_data("maps/octomap_geb079.bt") else {
+        return;
+    };
+    assert_eq!(std::fs::read(&p).unwrap(), fixture());
 }
 
 #[test]

@@ -3,6 +3,8 @@
 //! worker running the generated test models; the worker's polyline reaches the planner loop
 //! through the mailbox, is flown, and is written to the flight log.
 
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
 mod stack_support;
 
 use inference::frames::{encode_ppm, Frame256};
@@ -31,9 +33,8 @@ fn camera_frame(k: usize) -> Frame256 {
 
 #[test]
 fn an_instruction_over_the_socket_becomes_a_flown_imagined_reference() {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv");
-    if !venv.exists() {
-        println!("SKIP: {} not found (run scripts/setup)", venv.display());
+    // The venv holds ONNX Runtime's wheel (the library `ort` loads).
+    if oracle::python().is_none() {
         return;
     }
     let dir = tempfile::tempdir().expect("tempdir");

@@ -2,6 +2,8 @@
 //! kinematic PX4 stand-in running on its own thread at 100 Hz, with a recorded reference, the
 //! ULog flight log and the control socket.
 
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
 mod stack_support;
 
 use firmware_io::Vec3;
@@ -69,14 +71,7 @@ fn fly_takes_off_follows_and_lands_on_threads() {
 /// pyulog (the independent parser) finds the reference as taken in and the accepted trajectories,
 /// and the last trajectory's control points end at the reference's end.
 fn check_plan_records(log: &std::path::Path) {
-    let py = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    if !py.exists() {
-        println!(
-            "SKIP pyulog check: {} not found (run scripts/setup)",
-            py.display()
-        );
-        return;
-    }
+    let Some(py) = oracle::python() else { return };
     let script = r#"
 import json, sys
 from pyulog import ULog

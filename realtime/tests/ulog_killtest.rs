@@ -10,6 +10,9 @@
 //! last record the child produced before it died: `last produced - last in log <= 100 ms`. When
 //! the child was not starved that is the same as "within 100 ms of the kill".
 
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
+
 use realtime::clock::{monotonic_now_ns, MonotonicClock};
 use realtime::ulog::logger::{FlightLogger, LoggerConfig};
 use realtime::ulog::writer::UlogHeader;
@@ -80,11 +83,7 @@ fn kill9_loses_at_most_100ms_of_log() {
     if let Ok(p) = std::env::var(CHILD_ENV) {
         child(&PathBuf::from(p));
     }
-    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    if !py.exists() {
-        println!("SKIP: {} not found (run scripts/setup)", py.display());
-        return;
-    }
+    let Some(py) = oracle::python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let exe = std::env::current_exe().unwrap();
     // Kill at three different phases relative to the flush cadence.

@@ -6,18 +6,12 @@ use realtime::stats::{LatencyStats, Stage};
 use realtime::ulog::logger::{write_log_file, FlightLogger, LoggerConfig};
 use realtime::ulog::writer::UlogHeader;
 use realtime::ulog::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-fn python() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    if p.exists() {
-        Some(p)
-    } else {
-        println!("SKIP: {} not found (run scripts/setup)", p.display());
-        None
-    }
-}
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
+use oracle::python;
 
 /// Run a pyulog script that prints one JSON object; `ULOG` is the path.
 pub fn pyulog_json(py: &Path, log: &Path, script: &str) -> serde_json::Value {

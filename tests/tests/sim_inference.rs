@@ -6,16 +6,12 @@
 
 use hil::scenario::Scenario;
 use hil::sim::{run_scenario, SimOptions};
-use imagineuav_tests::workspace_root;
+use imagineuav_tests::{oracle, workspace_root};
 use std::process::Command;
 
 #[test]
 fn simulated_camera_and_onnx_models_feed_the_planner_in_flight() {
-    let py = workspace_root().join(".venv/bin/python");
-    if !py.exists() {
-        println!("SKIP: {} not found (run scripts/setup)", py.display());
-        return;
-    }
+    let Some(py) = oracle::python() else { return };
     let scn = Scenario::load(&workspace_root().join("scenarios/inference/test_models_camera.toml"))
         .expect("scenario");
     let dir = tempfile::tempdir().expect("tempdir");

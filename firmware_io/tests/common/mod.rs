@@ -1,34 +1,20 @@
-//! Shared helpers of the integration tests: paths, the Python oracle, a monotonic clock.
+//! Shared helpers of the integration tests: paths, the oracles (python, socat) and shared data
+//! (`tests/src/oracle.rs`), a monotonic clock.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+#[path = "../../../tests/src/oracle.rs"]
+mod oracle;
+/// `../shared/data/REL` and the venv python, or `None` after a `SKIP:` line (with `CI=true`: a
+/// failure naming what is missing); see `tests/src/oracle.rs`.
+#[allow(unused_imports)]
+pub use oracle::{python, shared_data};
+
 /// Workspace root.
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// `../shared/data` or `None` (with a printed message) when absent.
-pub fn shared_data(rel: &str) -> Option<PathBuf> {
-    let p = root().join("..").join("shared").join("data").join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        println!("SKIP: {} not found", p.display());
-        None
-    }
-}
-
-/// The venv python (pymavlink) or `None` (with a printed message) when absent.
-pub fn python() -> Option<PathBuf> {
-    let p = root().join(".venv").join("bin").join("python");
-    if p.exists() {
-        Some(p)
-    } else {
-        println!("SKIP: {} not found (run scripts/setup)", p.display());
-        None
-    }
 }
 
 /// Peer script path.
@@ -51,17 +37,9 @@ impl Clock {
     }
 }
 
-/// Whether `socat` is on PATH.
+/// Whether `socat` runs (a `SKIP:` line without it; with `CI=true` a failure naming it).
 pub fn have_socat() -> bool {
-    let ok = std::process::Command::new("socat")
-        .arg("-V")
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        println!("SKIP: socat not installed");
-    }
-    ok
+    oracle::socat()
 }
 
 /// A socat pty pair `DIR/a` <-> `DIR/b`; killed on drop.

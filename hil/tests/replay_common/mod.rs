@@ -1,9 +1,13 @@
 //! Where the tests find the real PX4 logs: the copies in `fixtures/` (BSD/MIT files), else the
-//! originals in `../shared/data/ulog` (read in place), skipping with a message when absent.
+//! originals in `../shared/data/ulog` (read in place), skipping with a message when absent (a
+//! failure with `CI=true`: `oracle`, the shared `tests/src/oracle.rs`).
 
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
+
+#[path = "../../../tests/src/oracle.rs"]
+pub mod oracle;
 
 /// The workspace root.
 pub fn root() -> PathBuf {
@@ -24,7 +28,9 @@ pub fn all_logs() -> Vec<PathBuf> {
                     }
                 }
             }
-            Err(_) => eprintln!("note: {} absent, its logs are skipped", dir.display()),
+            Err(_) => {
+                oracle::missing::<()>(&format!("{} (its logs)", dir.display()));
+            }
         }
     }
     by_name.into_values().collect()
@@ -43,8 +49,9 @@ pub fn log(name: &str) -> Option<PathBuf> {
     let found = all_logs()
         .into_iter()
         .find(|p| p.file_name().is_some_and(|n| n == name));
-    if found.is_none() {
-        eprintln!("skipping: {name} absent (neither fixtures/ nor ../shared/data/ulog)");
-    }
-    found
+    found.or_else(|| {
+        oracle::missing(&format!(
+            "{name} (neither fixtures/ nor ../shared/data/ulog)"
+        ))
+    })
 }
