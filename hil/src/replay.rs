@@ -21,6 +21,15 @@
 //! starting at the current position): the imagination stand-in that a perfect world model would
 //! produce. [`ReferenceSource::StraightAhead`] uses a straight line along the current yaw instead.
 //! The map is free space (no obstacles are known in these logs).
+//!
+//! ## Bad logs
+//! A log that cannot be read is an error naming the byte offset; with
+//! [`ReadOptions::keep_partial`] (`--allow-truncated`) the messages before that offset are
+//! replayed and the report says where the read stopped ([`ReplayReport::stopped_at_byte`]). A log
+//! with no [`ulog_read::STATE_TOPIC`] sample is [`ReplayError::NoStateStream`], naming the topic:
+//! there is nothing to replay, and zero rows are not a result. [`LogResult`] is one log's row of a
+//! multi-log replay (ok, partial or failed with the reason), so one bad log does not discard the
+//! others' results.
 
 mod follower;
 mod kinodynamic;
@@ -30,7 +39,7 @@ mod report;
 pub use follower::ReferenceFollower;
 pub use kinodynamic::{FreeSpace, KinodynamicPlanner};
 pub use plots::plots;
-pub use report::{format_table, print_table, LatencyStats};
+pub use report::{format_results, format_table, print_table, LatencyStats};
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -38,7 +47,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 
-use crate::ulog_read::{self, ReadOptions, StateSample, UlogError};
+use crate::ulog_read::{self, LogEnd, ReadOptions, StateSample, UlogError};
 
 /// The state a replan starts from (ENU).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -189,6 +198,67 @@ pub enum ReplayError {
     /// The planner rejected its parameters.
     #[error("planner parameters: {0}")]
     Planner(String),
+    /// The log (or, with `keep_partial`, its readable part) has no sample of the state topic.
+    #[error("{path}: no usable state stream: {}", no_state_detail(topic, *subscribed, *stopped_at_byte))]
+    NoStateStream {
+        /// The log file.
+        path: PathBuf,
+        /// The topic the state stream is built from ([`ulog_read::STATE_TOPIC`]).
+        topic: &'static str,
+        /// Whether the log subscribes the topic (and then logged no sample of it).
+        subscribed: bool,
+        /// Where a partial read stopped, when it did.
+        stopped_at_byte: Option<u64>,
+    },
+}
+
+fn no_state_detail(topic: &str, subscribed: bool, stopped_at_byte: Option<u64>) -> String {
+    let part = match stopped_at_byte {
+        Some(o) => format!(" in the part before byte offset {o}, where the read stopped"),
+        None => String::new(),
+    };
+    if subscribed {
+        format!(
+            "the log subscribes `{topic}`, which the replay's states come from, but has no \
+             sample of it{part}"
+        )
+    } else {
+        format!("the log has no `{topic}` topic (instance 0), which the replay's states come from{part}")
+    }
+}
+
+impl ReplayError {
+    /// The error without the log's path in front (for a row that names the log already).
+    pub fn reason(&self) -> String {
+        match self {
+            Self::Log {
+                source: UlogError::Io { source, .. },
+                ..
+            } => format!("cannot read the file: {source}"),
+            Self::Log { source, .. } => source.to_string(),
+            Self::NoStateStream {
+                topic,
+                subscribed,
+                stopped_at_byte,
+                ..
+            } => format!(
+                "no usable state stream: {}",
+                no_state_detail(topic, *subscribed, *stopped_at_byte)
+            ),
+            Self::Option { .. } | Self::Planner(_) => self.to_string(),
+        }
+    }
+
+    /// The byte offset the error refers to, when it concerns the log's content.
+    pub fn offset(&self) -> Option<u64> {
+        match self {
+            Self::Log { source, .. } => source.offset(),
+            Self::NoStateStream {
+                stopped_at_byte, ..
+            } => *stopped_at_byte,
+            Self::Option { .. } | Self::Planner(_) => None,
+        }
+    }
 }
 
 /// What a replay did. Serialisable for `--json`; the outputs themselves are not serialised.
@@ -198,6 +268,11 @@ pub struct ReplayReport {
     pub log: String,
     /// Planner name.
     pub planner: String,
+    /// Where the read stopped, when only the part before it was replayed (`keep_partial`,
+    /// `--allow-truncated`): the byte offset of the first message that could not be read.
+    pub stopped_at_byte: Option<u64>,
+    /// Why the read stopped there (the reader's error), with `stopped_at_byte`.
+    pub stop_reason: Option<String>,
     /// Log duration from its start timestamp to the last timestamp seen, s.
     pub log_duration_s: f64,
     /// Time span of the state stream (first to last local position), s.
@@ -362,8 +437,11 @@ fn push_vec(line: &mut String, v: &Vector3<f64>) {
 /// Replays `log_path` with `opts`. See the module documentation.
 ///
 /// # Errors
-/// [`ReplayError::Log`] when the log cannot be read (with the byte offset),
-/// [`ReplayError::Option`] / [`ReplayError::Planner`] for bad settings.
+/// [`ReplayError::Log`] when the log cannot be read (with the byte offset; with
+/// `opts.read.keep_partial` only when not even the file header can),
+/// [`ReplayError::NoStateStream`] when it (or its readable part) has no sample of
+/// [`ulog_read::STATE_TOPIC`], [`ReplayError::Option`] / [`ReplayError::Planner`] for bad
+/// settings.
 pub fn run(log_path: &Path, opts: ReplayOptions) -> Result<ReplayReport, ReplayError> {
     check_options(&opts)?;
     let mut planner: Box<dyn ReplayPlanner> = match opts.planner {
@@ -377,6 +455,17 @@ pub fn run(log_path: &Path, opts: ReplayOptions) -> Result<ReplayReport, ReplayE
         path: log_path.to_path_buf(),
         source,
     })?;
+    if log.local_position.is_empty() {
+        return Err(ReplayError::NoStateStream {
+            path: log_path.to_path_buf(),
+            topic: ulog_read::STATE_TOPIC,
+            subscribed: log.local_position_subscribed,
+            stopped_at_byte: match log.end {
+                LogEnd::Partial { offset, .. } => Some(offset),
+                LogEnd::Complete => None,
+            },
+        });
+    }
     Ok(run_streams(&log, planner.as_mut(), &opts, log_path))
 }
 
@@ -401,6 +490,9 @@ pub fn run_streams(
         opts.replan_every_ticks,
         states.len()
     );
+    if let LogEnd::Partial { offset, .. } = &log.end {
+        let _ = writeln!(out, "# partial: the read stopped at byte offset {offset}");
+    }
     out.push_str("# R rows: t_us,R,outcome,iterations,max_speed_mps,reference_points\n");
     out.push_str("# G rows: t_us,G,t_us of the next state (a gap the clock jumped)\n");
     out.push_str("# S rows: t_us,S,px,py,pz (m),vx,vy,vz (m/s),ax,ay,az (m/s^2),yaw (rad); ENU\n");
@@ -529,6 +621,14 @@ pub fn run_streams(
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default(),
         planner: planner.name().to_string(),
+        stopped_at_byte: match &log.end {
+            LogEnd::Partial { offset, .. } => Some(*offset),
+            LogEnd::Complete => None,
+        },
+        stop_reason: match &log.end {
+            LogEnd::Partial { reason, .. } => Some(reason.clone()),
+            LogEnd::Complete => None,
+        },
         log_duration_s: log.last_timestamp_us.saturating_sub(log.start_timestamp_us) as f64 * 1e-6,
         replay_duration_s: match (states.first(), states.last()) {
             (Some(a), Some(b)) => (b.t_us - a.t_us) as f64 * 1e-6,
@@ -548,5 +648,70 @@ pub fn run_streams(
         output_bytes: outputs.len(),
         digest: format!("{:016x}", fnv1a64(&outputs)),
         outputs,
+    }
+}
+
+/// How one log of a multi-log replay ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+#[non_exhaustive]
+pub enum LogStatus {
+    /// Replayed to the end of the log.
+    Ok,
+    /// Replayed up to the byte offset where the read stopped (`keep_partial` only).
+    Partial,
+    /// Not replayed: see the error.
+    Failed,
+}
+
+/// One log's row of a multi-log replay (`imagineuav replay A.ulg B.ulg ...`): the report, or why
+/// the log failed. Serialises (`--json`) as `path`, `status`, `error`/`error_at_byte` when failed,
+/// and the report's fields when it ran.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LogResult {
+    /// The log as given.
+    pub path: String,
+    /// ok, partial or failed.
+    pub status: LogStatus,
+    /// Why it failed ([`ReplayError::reason`]: without the path).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The byte offset the failure refers to, where it concerns the log's content.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error_at_byte: Option<u64>,
+    /// The report, when the replay ran.
+    #[serde(flatten)]
+    pub report: Option<ReplayReport>,
+}
+
+impl LogResult {
+    /// The row of `path` from the result of [`run`] on it.
+    pub fn new(path: &Path, result: Result<ReplayReport, ReplayError>) -> Self {
+        let path = path.display().to_string();
+        match result {
+            Ok(r) => Self {
+                path,
+                status: if r.stopped_at_byte.is_some() {
+                    LogStatus::Partial
+                } else {
+                    LogStatus::Ok
+                },
+                error: None,
+                error_at_byte: None,
+                report: Some(r),
+            },
+            Err(e) => Self::failed(path, e.offset(), e.reason()),
+        }
+    }
+
+    /// A failed row with its reason.
+    pub fn failed(path: String, error_at_byte: Option<u64>, error: String) -> Self {
+        Self {
+            path,
+            status: LogStatus::Failed,
+            error: Some(error),
+            error_at_byte,
+            report: None,
+        }
     }
 }

@@ -55,16 +55,29 @@ enum Command {
     /// Replay a real PX4 ULog: its vehicle_local_position/vehicle_attitude become the state stream
     /// on a simulated clock; the planner and setpoint generation run against a reference built
     /// from the flown path ahead. Prints latencies and an output digest (same log -> same digest).
+    ///
+    /// Each log gets its own row: ok, partial (with --allow-truncated: replayed up to the byte
+    /// offset where the read stopped) or FAILED with the reason; a failed log does not stop the
+    /// others. A log with no vehicle_local_position sample fails, naming the topic.
+    ///
+    /// Exit status: 0 when every log replayed (ok or partial); 1 when one or more logs failed
+    /// (every log's row is still printed); 2 for a command-line error.
     Replay {
         /// The .ulg files.
         #[arg(required = true)]
         logs: Vec<PathBuf>,
-        /// Print one JSON object per log instead of the table.
+        /// Print one JSON object per log instead of the table: `path`, `status` (ok, partial,
+        /// failed), `error` and `error_at_byte` when failed, the report's fields when it ran.
         #[arg(long)]
         json: bool,
         /// Write the deterministic output stream (setpoints, outcomes) next to each log name here.
         #[arg(long)]
         outputs: Option<PathBuf>,
+        /// Replay the readable part of a truncated or corrupt log (the messages before the first
+        /// one that cannot be read) and report the byte offset where it stopped, instead of
+        /// failing the log.
+        #[arg(long)]
+        allow_truncated: bool,
     },
     /// Latency benchmarks of this computer: n, median, p99, p99.9 and unit of each figure.
     Bench {
@@ -296,27 +309,65 @@ fn cmd_check_config(path: PathBuf) -> Result<()> {
     Ok(())
 }
 
-fn cmd_replay(logs: Vec<PathBuf>, json: bool, outputs: Option<PathBuf>) -> Result<()> {
-    let mut reports = Vec::new();
+/// Replays every log, one result row each; fails (exit 1) after the rows when any log failed.
+fn cmd_replay(
+    logs: Vec<PathBuf>,
+    json: bool,
+    outputs: Option<PathBuf>,
+    allow_truncated: bool,
+) -> Result<()> {
+    use hil::replay::{LogResult, LogStatus, ReplayError, ReplayOptions};
+    let opts = ReplayOptions {
+        read: hil::ulog_read::ReadOptions {
+            keep_partial: allow_truncated,
+        },
+        ..ReplayOptions::default()
+    };
+    let mut results = Vec::new();
     for log in &logs {
-        let r = hil::replay::run(log, hil::replay::ReplayOptions::default())?;
-        if let Some(dir) = &outputs {
-            std::fs::create_dir_all(dir)?;
+        let run = hil::replay::run(log, opts);
+        // Past the file header (offset 0), the messages before the bad one can be replayed.
+        let hint = !allow_truncated
+            && matches!(&run, Err(ReplayError::Log { source, .. })
+                if source.offset().is_some_and(|o| o > 0));
+        let mut res = LogResult::new(log, run);
+        if hint {
+            if let Some(e) = res.error.as_mut() {
+                e.push_str(" (--allow-truncated replays the messages before it)");
+            }
+        }
+        if let (Some(dir), Some(r)) = (&outputs, &res.report) {
             let name = log
                 .file_stem()
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_else(|| "log".into());
             let path = dir.join(format!("{name}.replay.csv"));
-            r.write_outputs(&path)
-                .with_context(|| format!("writing {}", path.display()))?;
+            let written = std::fs::create_dir_all(dir).and_then(|()| r.write_outputs(&path));
+            if let Err(e) = written {
+                res = LogResult::failed(
+                    res.path,
+                    None,
+                    format!("writing the outputs to {}: {e}", path.display()),
+                );
+            }
         }
         if json {
-            println!("{}", serde_json::to_string(&r)?);
+            println!("{}", serde_json::to_string(&res)?);
         }
-        reports.push(r);
+        results.push(res);
     }
     if !json {
-        print!("{}", hil::replay::format_table(&reports));
+        print!("{}", hil::replay::format_results(&results));
+    }
+    let failed = results
+        .iter()
+        .filter(|r| r.status == LogStatus::Failed)
+        .count();
+    if failed > 0 {
+        bail!(
+            "replay: {failed} of {} log(s) failed (see their rows)",
+            results.len()
+        );
     }
     Ok(())
 }
@@ -426,7 +477,8 @@ fn run(cli: Cli) -> Result<()> {
             logs,
             json,
             outputs,
-        } => cmd_replay(logs, json, outputs),
+            allow_truncated,
+        } => cmd_replay(logs, json, outputs, allow_truncated),
         Command::Bench {
             what,
             json,

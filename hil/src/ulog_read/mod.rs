@@ -26,6 +26,10 @@ pub use format::{parse_format, FieldDef};
 pub use framing::{parse_header, FileHeader, MAGIC};
 pub use stream::{ned_to_enu, q_ned_frd_to_enu_flu, state_stream, StateSample};
 
+/// The topic the state stream is built from (instance 0): a log without samples of it has no
+/// state to replay.
+pub const STATE_TOPIC: &str = "vehicle_local_position";
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -81,7 +85,10 @@ impl UlogError {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ReadOptions {
     /// `false` (default): any framing error is returned as an error. `true`: an error after the
-    /// header ends the read and the samples before it are returned, with [`LogEnd::Partial`].
+    /// header ends the read and the samples before it are returned, with [`LogEnd::Partial`]
+    /// naming the byte offset of the first message that could not be read (a message cut off by
+    /// the end of the file, or the first invalid one); every message before it is kept. A bad
+    /// file header (shorter than 16 bytes, wrong magic) and I/O errors are errors either way.
     pub keep_partial: bool,
 }
 
@@ -148,6 +155,9 @@ pub struct UlogStreams {
     pub start_timestamp_us: u64,
     /// `vehicle_local_position` instance 0.
     pub local_position: Vec<LocalPositionNed>,
+    /// Whether the log subscribes [`STATE_TOPIC`] instance 0 at all (an add-logged message for
+    /// it was read), whether or not any sample of it follows.
+    pub local_position_subscribed: bool,
     /// `vehicle_attitude` instance 0.
     pub attitude: Vec<AttitudeNed>,
     /// `vehicle_status` instance 0.
@@ -215,7 +225,7 @@ const LPOS_FIELDS: [&str; 14] = [
 
 fn subscribe(formats: &Formats, name: &str, offset: u64) -> Result<Option<Sub>, UlogError> {
     let topic = match name {
-        "vehicle_local_position" => Topic::LocalPosition,
+        STATE_TOPIC => Topic::LocalPosition,
         "vehicle_attitude" => Topic::Attitude,
         "vehicle_status" => Topic::Status,
         _ => return Ok(None),
@@ -387,6 +397,12 @@ fn handle_message(
             } else {
                 None
             };
+            if sub
+                .as_ref()
+                .is_some_and(|s| s.topic == Topic::LocalPosition)
+            {
+                out.local_position_subscribed = true;
+            }
             let idx = usize::from(msg_id);
             if subs.len() <= idx {
                 subs.resize(idx + 1, None);
