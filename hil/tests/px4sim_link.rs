@@ -2,6 +2,9 @@
 //! acting as the offboard computer: UDP (PX4 SITL convention, ephemeral ports) and a socat pty
 //! pair (the serial path). Also: malformed bytes on the wire are counted and dropped.
 
+#[path = "../../tests/src/oracle.rs"]
+mod oracle;
+
 use hil::px4sim::mavlink_peer::encode_frame;
 use hil::px4sim::{
     spawn_realtime, RealtimeConfig, SimPx4Config, SimPx4Core, SimPx4Link, Transport,
@@ -12,10 +15,23 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The offboard computer: prestream, a too-early OFFBOARD request, set mode, arm, take-off,
-/// stop the stream, watch the failsafe in the heartbeat. Prints one JSON line.
+/// COM_OF_LOSS_T of the simulated PX4: setpoint silence after which it leaves OFFBOARD [s]. PX4's
+/// default (and `CommanderParams::default()`), set explicitly in [`realtime_config`].
+const OF_LOSS_T_S: f64 = 1.0;
+
+/// The offboard computer: a too-early OFFBOARD request, prestream, set mode, arm, take-off, stop
+/// the stream, watch the failsafe in the heartbeat. Prints one JSON line.
+///
+/// The setpoint stream (50 Hz) and the 1 Hz heartbeat come from their own thread on a deadline
+/// schedule (the next send is due one period after the previous due time, not after a sleep
+/// that follows the work), as MAVSDK and MAVROS stream: parsing the ~130 messages/s PX4 sends
+/// never delays a setpoint. Once it was the same loop (send, parse everything queued, sleep
+/// 20 ms), and on a loaded 2-core machine its stream had a gap longer than COM_OF_LOSS_T, so the
+/// vehicle left OFFBOARD before the stream was stopped. The largest interval between two
+/// setpoints while streaming is reported (`max_sp_gap_s`) and checked against COM_OF_LOSS_T, so
+/// a starved client is told apart from a simulator that leaves OFFBOARD too early.
 const CLIENT: &str = r#"
-import json, os, sys, time
+import json, os, sys, threading, time
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 
@@ -36,18 +52,45 @@ if kind == "udp":
     m = mavutil.mavlink_connection("udpin:" + addr, source_system=255, source_component=190)
 else:
     m = PtyLink(addr)
+clock = time.monotonic
+send_lock = threading.Lock()  # pymavlink's encoder (sequence number, signing) is not thread-safe
 res = {}
 hb = m.wait_heartbeat(timeout=10)
 res["hb"] = [hb.type, hb.autopilot, hb.custom_mode, hb.get_srcSystem(), hb.get_srcComponent()]
-last_hb = [0.0]
-def sp():
-    m.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 0, 0, -3, 0, 0, 0, 0, 0, 0, 0, 0)
-    now = time.time()
-    if now - last_hb[0] > 1.0:
-        m.mav.heartbeat_send(18, 8, 0, 0, 0)
-        last_hb[0] = now
+
+class Stream(threading.Thread):
+    """Setpoints at 50 Hz and a heartbeat at 1 Hz, each on its own deadline schedule."""
+    PERIOD_S = 0.02
+    def __init__(self):
+        super().__init__(daemon=True)
+        self.stop_ev = threading.Event()
+        self.last_sp = None
+        self.max_gap_s = 0.0
+        self.sent = 0
+    def run(self):
+        due = clock()
+        due_hb = due
+        while not self.stop_ev.is_set():
+            now = clock()
+            with send_lock:
+                m.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 0, 0, -3, 0, 0, 0, 0, 0, 0, 0, 0)
+                if now >= due_hb:
+                    m.mav.heartbeat_send(18, 8, 0, 0, 0)
+                    due_hb += 1.0
+            if self.last_sp is not None:
+                self.max_gap_s = max(self.max_gap_s, now - self.last_sp)
+            self.last_sp = now
+            self.sent += 1
+            due += self.PERIOD_S
+            if due < now:
+                due = now + self.PERIOD_S  # late: resume the schedule, no burst to catch up
+            self.stop_ev.wait(max(0.0, due - clock()))
+    def stop(self):
+        self.stop_ev.set()
+        self.join()
+
 counts = {}
-state = {"z": 0.0, "mode": None, "armed": False}
+state = {"z": 0.0, "mode": None, "armed": False, "acks": []}
 def pump():
     while True:
         msg = m.recv_match(blocking=False)
@@ -61,51 +104,57 @@ def pump():
             state["mode"] = msg.custom_mode
             state["armed"] = bool(msg.base_mode & 128)
         elif t == "COMMAND_ACK":
-            state.setdefault("acks", []).append([msg.command, msg.result])
-def stream(secs, until=None):
-    t_end = time.time() + secs
-    while time.time() < t_end:
-        sp(); pump()
+            state["acks"].append([msg.command, msg.result])
+def wait(secs, until=None):
+    t_end = clock() + secs
+    while clock() < t_end:
+        pump()
         if until and until():
             return True
-        time.sleep(0.02)
+        time.sleep(0.005)
     return False
 def command(cmd, p1, p2):
     state["acks"] = []
-    m.mav.command_long_send(1, 1, cmd, 0, p1, p2, 0, 0, 0, 0, 0)
-    stream(1.0, lambda: len(state["acks"]) > 0)
+    with send_lock:
+        m.mav.command_long_send(1, 1, cmd, 0, p1, p2, 0, 0, 0, 0, 0)
+    wait(1.0, lambda: len(state["acks"]) > 0)
     return state["acks"][0][1] if state["acks"] else None
 res["early_set_mode"] = command(176, 1, 6)
-stream(1.5)
+stream = Stream()
+stream.start()
+wait(1.5)
 res["set_mode"] = command(176, 1, 6)
 res["arm"] = command(400, 1, 0)
-t0 = time.time()
+t0 = clock()
 counts.clear()
-ok = stream(12.0, lambda: state["z"] < -2.85)
-res["takeoff_s"] = time.time() - t0 if ok else None
-res["rates"] = {k: v / (time.time() - t0) for k, v in counts.items()}
-stream(1.5)
+ok = wait(12.0, lambda: state["z"] < -2.85)
+res["takeoff_s"] = clock() - t0 if ok else None
+res["rates"] = {k: v / (clock() - t0) for k, v in counts.items()}
+wait(1.5)
 res["mode_before_stop"] = state["mode"]
-t_stop = time.time()
-while time.time() - t_stop < 4.0:
+stream.stop()
+res["max_sp_gap_s"] = stream.max_gap_s
+res["setpoints_sent"] = stream.sent
+t_stop = clock()
+while clock() - t_stop < 4.0:
     pump()
     if state["mode"] == 0x03040000:
         break
-    time.sleep(0.01)
-res["failsafe_seen_s"] = time.time() - t_stop
+    time.sleep(0.005)
+res["failsafe_seen_s"] = clock() - t_stop
 res["mode_after_stop"] = state["mode"]
 res["armed_after_stop"] = state["armed"]
 print(json.dumps(res))
 "#;
 
-fn python() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("SKIP: {} not found (pymavlink oracle)", p.display());
-        None
-    }
+/// The simulated PX4 in real time on `transport`, with COM_OF_LOSS_T = [`OF_LOSS_T_S`].
+fn realtime_config(transport: Transport) -> RealtimeConfig {
+    let mut cfg = RealtimeConfig {
+        transport,
+        ..RealtimeConfig::default()
+    };
+    cfg.sim.vehicle.commander.of_loss_t_s = OF_LOSS_T_S;
+    cfg
 }
 
 fn run_client(py: &Path, kind: &str, addr: &str) -> serde_json::Value {
@@ -141,7 +190,16 @@ fn check_flight(res: &serde_json::Value, status: &hil::px4sim::mavlink_peer::Rea
     assert_eq!(res["arm"], 0);
     let tko = res["takeoff_s"].as_f64().expect("reached 2.85 m");
     assert!(tko < 10.0, "take-off {tko} s");
-    assert_eq!(res["mode_before_stop"], 0x0006_0000);
+    let gap = res["max_sp_gap_s"].as_f64().expect("max_sp_gap_s");
+    assert!(
+        gap < OF_LOSS_T_S,
+        "the client's setpoint stream had a {gap:.3} s gap, over COM_OF_LOSS_T ({OF_LOSS_T_S} s): \
+         the client was starved, so OFFBOARD may rightly have been left"
+    );
+    assert_eq!(
+        res["mode_before_stop"], 0x0006_0000,
+        "still OFFBOARD while streaming (largest setpoint gap {gap:.3} s)"
+    );
     let rates = &res["rates"];
     for (name, hz) in [
         ("LOCAL_POSITION_NED", 30.0),
@@ -161,18 +219,24 @@ fn check_flight(res: &serde_json::Value, status: &hil::px4sim::mavlink_peer::Rea
     );
     assert_eq!(res["armed_after_stop"], true);
     // The heartbeat is 1 Hz, so the client sees the change up to 1 s late; the exact time is on
-    // the simulated clock: the failsafe fires COM_OF_LOSS_T (1 s) after the last setpoint, +0.1 s.
-    assert!(res["failsafe_seen_s"].as_f64().unwrap() < 1.0 + 1.0 + 0.3);
+    // the simulated clock: the failsafe fires COM_OF_LOSS_T after the last setpoint, +0.1 s.
+    assert!(res["failsafe_seen_s"].as_f64().unwrap() < OF_LOSS_T_S + 1.0 + 0.3);
     let dt = status.last_failsafe_s.unwrap() - status.last_setpoint_s.unwrap();
     assert!(
-        dt > 1.0 && dt <= 1.1,
+        dt > OF_LOSS_T_S && dt <= OF_LOSS_T_S + 0.1,
         "failsafe {dt:.3} s after the last setpoint"
     );
 }
 
+/// Robust to a loaded machine: 20 runs in a row of this binary as CI runs it
+/// (`--test-threads=2`, next to the pty test), with two busy loops on both cores
+/// (`for i in 1 2; do (while :; do :; done) & done`) and other builds running (load average
+/// 3.6 to 11.9), 2-core Intel Xeon KVM VM, 2026-12-18: 20 of 20 passed, the client's largest
+/// setpoint gap 0.105 s over all 40 flights of both tests (COM_OF_LOSS_T is 1 s). The client
+/// of before (send, parse, sleep in one loop) passed 10 of 10 here too but failed once in CI.
 #[test]
 fn udp_handshake_takeoff_and_failsafe_with_pymavlink() {
-    let Some(py) = python() else { return };
+    let Some(py) = oracle::python() else { return };
     // The client's port: take a free one, release it, hand it to both sides.
     let client_port = UdpSocket::bind("127.0.0.1:0")
         .unwrap()
@@ -180,14 +244,11 @@ fn udp_handshake_takeoff_and_failsafe_with_pymavlink() {
         .unwrap()
         .port();
     let remote: SocketAddr = format!("127.0.0.1:{client_port}").parse().unwrap();
-    let cfg = RealtimeConfig {
-        transport: Transport::Udp {
-            local: "127.0.0.1:0".parse().unwrap(),
-            remote,
-        },
-        ..RealtimeConfig::default()
-    };
-    let handle = spawn_realtime(cfg).unwrap();
+    let handle = spawn_realtime(realtime_config(Transport::Udp {
+        local: "127.0.0.1:0".parse().unwrap(),
+        remote,
+    }))
+    .unwrap();
     let res = run_client(&py, "udp", &format!("127.0.0.1:{client_port}"));
     let status = handle.status();
     let stats = handle.stop().unwrap();
@@ -211,8 +272,7 @@ fn pty_pair(dir: &Path) -> Option<(Socat, PathBuf, PathBuf)> {
         .stderr(Stdio::null())
         .spawn();
     let Ok(child) = child else {
-        eprintln!("SKIP: socat not available");
-        return None;
+        return oracle::missing("socat (Debian package socat)");
     };
     let guard = Socat(child);
     let t0 = Instant::now();
@@ -228,16 +288,12 @@ fn pty_pair(dir: &Path) -> Option<(Socat, PathBuf, PathBuf)> {
 
 #[test]
 fn pty_handshake_takeoff_and_failsafe_with_pymavlink() {
-    let Some(py) = python() else { return };
+    let Some(py) = oracle::python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let Some((_socat, a, b)) = pty_pair(dir.path()) else {
         return;
     };
-    let cfg = RealtimeConfig {
-        transport: Transport::Serial { path: a },
-        ..RealtimeConfig::default()
-    };
-    let handle = spawn_realtime(cfg).unwrap();
+    let handle = spawn_realtime(realtime_config(Transport::Serial { path: a })).unwrap();
     let res = run_client(&py, "pty", &b.display().to_string());
     let status = handle.status();
     let stats = handle.stop().unwrap();
