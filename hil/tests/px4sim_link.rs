@@ -286,6 +286,14 @@ fn pty_pair(dir: &Path) -> Option<(Socat, PathBuf, PathBuf)> {
     Some((guard, a, b))
 }
 
+/// Not yet robust to a loaded machine (open). In the same 20 runs under two busy loops as the
+/// UDP test it failed 10 times (the client of before: 7 of 10): OFFBOARD rejected after the
+/// 1.5 s prestream (6), OFFBOARD left while streaming (1), no take-off (2), the failsafe seen
+/// late (1), while the client's own setpoint gap stayed under 0.11 s. A diagnostic that sampled
+/// the simulated PX4's status every 1 ms saw its serial thread stand still for 1.07-1.26 s and
+/// setpoints arrive with gaps up to 3.4 s: the bytes wait on the pty path (socat relay, tty
+/// flip buffers), not in the client. A variant in which the client holds a pty's master itself
+/// (no socat; tried, not kept) failed its one loaded run too (no take-off).
 #[test]
 fn pty_handshake_takeoff_and_failsafe_with_pymavlink() {
     let Some(py) = oracle::python() else { return };
