@@ -1,12 +1,13 @@
-//! The local control interface: JSON lines on a Unix socket (mode 0600).
+//! The local control interface: JSON lines on a Unix socket (mode 0600) in a private folder
+//! (mode 0700).
 //!
 //! ## Protocol
 //! One JSON object per line each way. Requests:
 //! `{"cmd":"instruct","text":"..."}`, `{"cmd":"status"}`, `{"cmd":"hold"}`, `{"cmd":"land"}`.
 //! Responses: `{"ok":true, ...}` (`instruction_id` for `instruct`, `status` for `status`) or
-//! `{"ok":false,"error":"..."}`. Several requests may share a connection. A malformed line gets an
-//! error response, never a panic; a line over [`MAX_LINE_BYTES`] closes the connection after the
-//! error response.
+//! `{"ok":false,"error":"..."}`. Several requests may share a connection, within its
+//! [`CONNECTION_DEADLINE`]. A malformed line gets an error response, never a panic; a line over
+//! [`MAX_LINE_BYTES`] closes the connection after the error response.
 //!
 //! ## Threads
 //! [`ControlServer`] runs its own (normal-priority) accept thread and one short-lived thread per
@@ -15,34 +16,68 @@
 //! `{"ok":false,"error":"busy ..."}`) that the executive polls with `try_recv` and never blocks
 //! on, and answers `status` from a [`LatestSlot<StatusSnapshot>`] the executive publishes.
 //!
+//! ## Who may connect, and whom the client believes
+//! See [`access`] and `docs/security.md` (section "Control socket"). The socket's folder is
+//! created with mode 0700 by [`ControlServer::start`] and an existing folder that is not ours or
+//! is open to group/others is refused; the server serves only clients of our uid or root, and
+//! [`client_request`] checks the server's uid (`SO_PEERCRED`) before it sends anything.
+//!
+//! ## `hold`, `land` and `status` are always served
+//! - Every connection has a **total** deadline ([`CONNECTION_DEADLINE`]), not a per-read timeout:
+//!   a client trickling a byte at a time is cut when its time is up.
+//! - When all [`MAX_CONNECTIONS`] slots are taken, a new connection **evicts** the open one that
+//!   has gone longest without a complete request line ([`admit`]); only connections younger than
+//!   [`EVICTION_GRACE`] are safe from it. A real client writes its whole request at once, so slow
+//!   or stuck clients lose their slots first and a `land` gets a slot at once.
+//! - `instruct` may fill the command queue only up to [`COMMAND_RESERVE`] places short of full, so
+//!   an instruction flood never leaves `hold`/`land` answered `busy`.
+//!
 //! ## Socket safety
 //! The socket is bound under a temporary name in the same folder, `chmod 0600`, then renamed into
 //! place, so the final path never exists with looser permissions. An existing path that is not a
 //! socket is refused; an existing socket with a live server behind it is refused; a stale socket
 //! (connection refused) is removed.
 
+pub mod access;
+
+pub use access::{
+    check_server_uid, default_socket_path, our_uid, peer_uid, peer_uid_allowed,
+    prepare_socket_folder,
+};
+
 use crate::failsafe::{FailsafeMode, OffboardState};
 use crate::slot::LatestSlot;
 use crossbeam::queue::ArrayQueue;
 use serde::{Deserialize, Serialize};
 use std::io::{self, BufRead, BufReader, Read, Write};
+use std::net::Shutdown;
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Longest request line accepted, bytes.
 pub const MAX_LINE_BYTES: usize = 8192;
 /// Longest instruction accepted, bytes.
 pub const MAX_INSTRUCTION_BYTES: usize = 2000;
 /// Connections served at once (each on its own short-lived thread, so an idle client cannot
-/// delay another client's `hold`); more are answered `busy` and closed.
+/// delay another client's `hold`); a new one beyond them evicts the stalest (see [`admit`]).
 pub const MAX_CONNECTIONS: usize = 4;
-/// A connection idle this long is closed.
+/// The client's wait for each send and for the response.
 pub const IO_TIMEOUT: Duration = Duration::from_secs(5);
+/// Total time a server connection may stay open, whatever it sends (reads, writes and idling all
+/// count). A real client needs milliseconds.
+pub const CONNECTION_DEADLINE: Duration = Duration::from_secs(5);
+/// A connection younger than this is never evicted (its time to send its first request line).
+pub const EVICTION_GRACE: Duration = Duration::from_millis(250);
+/// Places of the command queue that `instruct` may not take, kept for `hold` and `land` (when the
+/// queue has more places than this).
+pub const COMMAND_RESERVE: usize = 2;
+/// Longest wait to write a refusal (`busy`, deadline, eviction) to a client that does not read.
+const REFUSAL_WRITE_TIMEOUT: Duration = Duration::from_millis(100);
 
 /// A request line.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -178,8 +213,8 @@ pub enum ControlError {
         /// The path.
         path: PathBuf,
     },
-    /// An I/O error (bind, chmod, rename, connect, read, write).
-    #[error("control socket {path}: {what}: {source}")]
+    /// An I/O error (bind, chmod, rename, connect, read, write); the cause is its `source()`.
+    #[error("control socket {path}: {what}")]
     Io {
         /// The path.
         path: PathBuf,
@@ -187,6 +222,27 @@ pub enum ControlError {
         what: &'static str,
         /// The cause.
         source: io::Error,
+    },
+    /// The socket's folder is not a private folder of ours.
+    #[error("control socket folder {path}: {why}")]
+    UnsafeFolder {
+        /// The folder.
+        path: PathBuf,
+        /// What is wrong with it (owner, mode, type) and what to do.
+        why: String,
+    },
+    /// The server at the path runs as another user (neither us nor root).
+    #[error(
+        "control socket {path}: the server there runs as uid {server_uid}, which is neither ours (uid {our_uid}) \
+         nor root's; refusing to talk to it (another user may have taken the socket path)"
+    )]
+    ForeignServer {
+        /// The socket path.
+        path: PathBuf,
+        /// The server's effective uid (`SO_PEERCRED`).
+        server_uid: u32,
+        /// Our effective uid.
+        our_uid: u32,
     },
     /// The server's answer was not a response line.
     #[error("control socket {path}: bad response: {what}")]
@@ -223,10 +279,13 @@ pub struct Handler {
     q: Arc<ArrayQueue<ControlCommand>>,
     status: Arc<LatestSlot<StatusSnapshot>>,
     next_id: AtomicU64,
+    instruct_lock: Mutex<()>,
 }
 
 impl Handler {
     /// A handler queueing into a new queue of `capacity`, answering status from `status`.
+    /// Instructions may fill it only up to [`COMMAND_RESERVE`] places short of full (when
+    /// `capacity` exceeds that), so that `hold` and `land` always find a place.
     pub fn new(
         status: Arc<LatestSlot<StatusSnapshot>>,
         capacity: usize,
@@ -237,6 +296,7 @@ impl Handler {
                 q: q.clone(),
                 status,
                 next_id: AtomicU64::new(1),
+                instruct_lock: Mutex::new(()),
             },
             ControlInbox { q },
         )
@@ -269,16 +329,29 @@ impl Handler {
                         text.len()
                     ));
                 }
+                // Check and push under one lock, so that concurrent instructions cannot take the
+                // reserve between them; `hold` and `land` never take this lock.
+                let _one_at_a_time = self
+                    .instruct_lock
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner);
+                let cap = self.q.capacity();
+                if cap > COMMAND_RESERVE && self.q.len() + COMMAND_RESERVE >= cap {
+                    return Response::err(format!(
+                        "busy: the executive has not taken the previous instructions yet (the \
+                         last {COMMAND_RESERVE} of {cap} queue places are kept for hold and land)"
+                    ));
+                }
                 let id = self.next_id.fetch_add(1, Ordering::Relaxed);
-                ControlCommand::Instruct { id, text }
+                return self.push(ControlCommand::Instruct { id, text }, Some(id));
             }
             Request::Hold => ControlCommand::Hold,
             Request::Land => ControlCommand::Land,
         };
-        let id = match &cmd {
-            ControlCommand::Instruct { id, .. } => Some(*id),
-            _ => None,
-        };
+        self.push(cmd, None)
+    }
+
+    fn push(&self, cmd: ControlCommand, id: Option<u64>) -> Response {
         match self.q.push(cmd) {
             Ok(()) => Response {
                 instruction_id: id,
@@ -309,6 +382,60 @@ pub fn parse_request(line: &str) -> Result<Request, String> {
     serde_json::from_value(v).map_err(|e| format!("malformed request: {e}"))
 }
 
+/// Limits of a [`ControlServer`]; the default is what `fly` uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServerLimits {
+    /// Total time a connection may stay open ([`CONNECTION_DEADLINE`]).
+    pub connection_deadline: Duration,
+    /// A connection younger than this is never evicted ([`EVICTION_GRACE`]).
+    pub eviction_grace: Duration,
+}
+
+impl Default for ServerLimits {
+    fn default() -> Self {
+        ServerLimits {
+            connection_deadline: CONNECTION_DEADLINE,
+            eviction_grace: EVICTION_GRACE,
+        }
+    }
+}
+
+/// One open connection as the admission rule sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConnAge {
+    /// Since it was accepted.
+    pub open: Duration,
+    /// Since its last complete request line (or since it was accepted, if none yet).
+    pub since_last_line: Duration,
+}
+
+/// Where a new connection goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    /// Into this free slot.
+    Free(usize),
+    /// Into this slot, whose connection is closed first.
+    Evict(usize),
+    /// Nowhere: every open connection is younger than the grace period (a connection flood).
+    Busy,
+}
+
+/// The admission rule (pure): a free slot if there is one; else evict, among the connections open
+/// at least `grace`, the one that has gone longest without a complete request line (the older
+/// one on a tie); else `Busy`.
+pub fn admit(slots: &[Option<ConnAge>], grace: Duration) -> Admission {
+    if let Some(i) = slots.iter().position(Option::is_none) {
+        return Admission::Free(i);
+    }
+    slots
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| s.map(|s| (i, s)))
+        .filter(|(_, s)| s.open >= grace)
+        .max_by_key(|(_, s)| (s.since_last_line, s.open))
+        .map_or(Admission::Busy, |(i, _)| Admission::Evict(i))
+}
+
 /// The running server.
 pub struct ControlServer {
     path: PathBuf,
@@ -337,15 +464,31 @@ fn clear_path(path: &Path) -> Result<(), ControlError> {
 }
 
 impl ControlServer {
-    /// Bind `path` (mode 0600) and start the server thread (named `control`).
+    /// Create the socket's folder (mode 0700) if missing, bind `path` (mode 0600) and start the
+    /// server thread (named `control`) with the default [`ServerLimits`].
     ///
     /// # Errors
+    /// [`ControlError::UnsafeFolder`] (the folder is not ours, or is open to group/others),
     /// [`ControlError::NotASocket`], [`ControlError::InUse`], [`ControlError::Io`] naming the path.
     pub fn start(
         path: &Path,
         status: Arc<LatestSlot<StatusSnapshot>>,
         queue_capacity: usize,
     ) -> Result<(ControlServer, ControlInbox), ControlError> {
+        Self::start_with_limits(path, status, queue_capacity, ServerLimits::default())
+    }
+
+    /// [`ControlServer::start`] with other limits (tests use short deadlines).
+    ///
+    /// # Errors
+    /// See [`ControlServer::start`].
+    pub fn start_with_limits(
+        path: &Path,
+        status: Arc<LatestSlot<StatusSnapshot>>,
+        queue_capacity: usize,
+        limits: ServerLimits,
+    ) -> Result<(ControlServer, ControlInbox), ControlError> {
+        prepare_socket_folder(path)?;
         clear_path(path)?;
         let mut tmp = path.as_os_str().to_owned();
         tmp.push(format!(".tmp{}", std::process::id()));
@@ -369,7 +512,7 @@ impl ControlServer {
         let tstop = stop.clone();
         let thread = std::thread::Builder::new()
             .name("control".into())
-            .spawn(move || serve(listener, handler, tstop))
+            .spawn(move || serve(listener, handler, tstop, limits))
             .map_err(io_err(path, "spawn server thread"))?;
         Ok((
             ControlServer {
@@ -406,37 +549,147 @@ impl Drop for ControlServer {
     }
 }
 
-fn serve(listener: UnixListener, handler: Handler, stop: Arc<AtomicBool>) {
+/// What a connection thread and the accept thread share.
+#[derive(Default)]
+struct ConnShared {
+    /// ns after the accept of the last complete request line (0: none yet).
+    last_line_ns: AtomicU64,
+    /// Set by the accept thread before it shuts the reading side down.
+    evicted: AtomicBool,
+}
+
+/// An occupied slot.
+struct Conn {
+    id: u64,
+    /// A clone of the connection, to shut its reading side down (eviction, stop).
+    stream: UnixStream,
+    accepted: Instant,
+    shared: Arc<ConnShared>,
+}
+
+impl Conn {
+    fn age(&self, now: Instant) -> ConnAge {
+        let open = now.saturating_duration_since(self.accepted);
+        let last = Duration::from_nanos(self.shared.last_line_ns.load(Ordering::Acquire));
+        ConnAge {
+            open,
+            since_last_line: open.saturating_sub(last),
+        }
+    }
+}
+
+type Table = Mutex<[Option<Conn>; MAX_CONNECTIONS]>;
+
+fn lock(t: &Table) -> std::sync::MutexGuard<'_, [Option<Conn>; MAX_CONNECTIONS]> {
+    t.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn serve(listener: UnixListener, handler: Handler, stop: Arc<AtomicBool>, limits: ServerLimits) {
     let handler = Arc::new(handler);
-    let active = Arc::new(AtomicUsize::new(0));
+    let table: Arc<Table> = Arc::new(Mutex::new(std::array::from_fn(|_| None)));
+    let ours = our_uid();
+    let mut next_id = 0u64;
     while !stop.load(Ordering::Acquire) {
         match listener.accept() {
-            Ok((mut stream, _)) => {
-                if active.load(Ordering::Acquire) >= MAX_CONNECTIONS {
-                    let _ = stream.set_write_timeout(Some(IO_TIMEOUT));
-                    let _ = write_response(
-                        &mut stream,
-                        &Response::err(format!("busy: {MAX_CONNECTIONS} connections open")),
-                    );
-                    continue;
-                }
-                active.fetch_add(1, Ordering::AcqRel);
-                let (h, st, act) = (handler.clone(), stop.clone(), active.clone());
-                let spawned = std::thread::Builder::new()
-                    .name("control-conn".into())
-                    .spawn(move || {
-                        // A failing connection only ends that connection.
-                        let _ = serve_connection(stream, &h, &st);
-                        act.fetch_sub(1, Ordering::AcqRel);
-                    });
-                if spawned.is_err() {
-                    active.fetch_sub(1, Ordering::AcqRel);
-                }
+            Ok((stream, _)) => {
+                next_id += 1;
+                let ctx = (&handler, &stop, &table);
+                admit_connection(stream, next_id, ours, limits, ctx);
             }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
                 std::thread::sleep(Duration::from_millis(10));
             }
             Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+    // Wake every connection thread blocked in a read.
+    for c in lock(&table).iter().flatten() {
+        let _ = c.stream.shutdown(Shutdown::Read);
+    }
+}
+
+/// Write one refusal line without waiting on a client that does not read, then drop the stream.
+fn refuse(mut stream: UnixStream, why: String) {
+    let _ = stream.set_write_timeout(Some(REFUSAL_WRITE_TIMEOUT));
+    let _ = write_response(&mut stream, &Response::err(why));
+}
+
+fn admit_connection(
+    stream: UnixStream,
+    id: u64,
+    ours: u32,
+    limits: ServerLimits,
+    (handler, stop, table): (&Arc<Handler>, &Arc<AtomicBool>, &Arc<Table>),
+) {
+    // The folder's mode keeps other users out; this is the second lock on the door.
+    match peer_uid(&stream) {
+        Ok(uid) if peer_uid_allowed(uid, ours) => {}
+        Ok(uid) => {
+            return refuse(
+                stream,
+                format!("refused: client uid {uid} is neither the server's (uid {ours}) nor root"),
+            )
+        }
+        Err(e) => {
+            return refuse(
+                stream,
+                format!("refused: cannot read client credentials: {e}"),
+            )
+        }
+    }
+    let Ok(handle) = stream.try_clone() else {
+        return refuse(stream, "busy: cannot serve this connection".into());
+    };
+    let now = Instant::now();
+    let shared = Arc::new(ConnShared::default());
+    let idx = {
+        let mut t = lock(table);
+        let ages: [Option<ConnAge>; MAX_CONNECTIONS] =
+            std::array::from_fn(|i| t[i].as_ref().map(|c| c.age(now)));
+        let idx = match admit(&ages, limits.eviction_grace) {
+            Admission::Free(i) => i,
+            Admission::Evict(i) => {
+                if let Some(old) = t[i].take() {
+                    old.shared.evicted.store(true, Ordering::Release);
+                    let _ = old.stream.shutdown(Shutdown::Read);
+                }
+                i
+            }
+            Admission::Busy => {
+                drop(t);
+                return refuse(
+                    stream,
+                    format!(
+                        "busy: {MAX_CONNECTIONS} connections opened within the last {} ms",
+                        limits.eviction_grace.as_millis()
+                    ),
+                );
+            }
+        };
+        t[idx] = Some(Conn {
+            id,
+            stream: handle,
+            accepted: now,
+            shared: shared.clone(),
+        });
+        idx
+    };
+    let (h, st, tb) = (handler.clone(), stop.clone(), table.clone());
+    let deadline = now + limits.connection_deadline;
+    let spawned = std::thread::Builder::new()
+        .name("control-conn".into())
+        .spawn(move || {
+            // A failing connection only ends that connection.
+            let _ = serve_connection(&stream, &h, &st, deadline, &shared, now);
+            let mut t = lock(&tb);
+            if t[idx].as_ref().is_some_and(|c| c.id == id) {
+                t[idx] = None;
+            }
+        });
+    if spawned.is_err() {
+        let mut t = lock(table);
+        if t[idx].as_ref().is_some_and(|c| c.id == id) {
+            t[idx] = None;
         }
     }
 }
@@ -449,48 +702,144 @@ fn write_response(w: &mut impl Write, r: &Response) -> io::Result<()> {
     w.flush()
 }
 
-fn serve_connection(stream: UnixStream, handler: &Handler, stop: &AtomicBool) -> io::Result<()> {
+/// What is left of `deadline` (`None`: it has passed).
+fn remaining(deadline: Instant) -> Option<Duration> {
+    let left = deadline.saturating_duration_since(Instant::now());
+    (!left.is_zero()).then_some(left)
+}
+
+/// Serve one connection until EOF, a too-long line, eviction, stop, or its total `deadline`.
+/// Every read and write is given only what is left of the deadline, so no pattern of sending
+/// (a byte every few seconds, half a line, nothing) keeps the connection beyond it.
+fn serve_connection(
+    stream: &UnixStream,
+    handler: &Handler,
+    stop: &AtomicBool,
+    deadline: Instant,
+    shared: &ConnShared,
+    accepted: Instant,
+) -> io::Result<()> {
     stream.set_nonblocking(false)?;
-    stream.set_read_timeout(Some(IO_TIMEOUT))?;
-    stream.set_write_timeout(Some(IO_TIMEOUT))?;
-    let mut w = stream.try_clone()?;
-    let mut r = BufReader::new(stream);
-    let mut buf = Vec::with_capacity(256);
-    while !stop.load(Ordering::Acquire) {
-        buf.clear();
-        let n = (&mut r)
-            .take(MAX_LINE_BYTES as u64 + 1)
-            .read_until(b'\n', &mut buf)?;
-        if n == 0 {
-            return Ok(()); // EOF
+    let mut w = stream;
+    let mut buf = [0u8; MAX_LINE_BYTES + 1];
+    let mut len = 0usize;
+    let deadline_error = || {
+        let _ = stream.set_write_timeout(Some(REFUSAL_WRITE_TIMEOUT));
+        let _ = write_response(
+            &mut &*stream,
+            &Response::err(format!(
+                "deadline: a connection may stay open at most {} ms; closed",
+                deadline.saturating_duration_since(accepted).as_millis()
+            )),
+        );
+    };
+    let answer = |line: &[u8], w: &mut &UnixStream| -> io::Result<()> {
+        shared.last_line_ns.store(
+            u64::try_from(accepted.elapsed().as_nanos()).unwrap_or(u64::MAX),
+            Ordering::Release,
+        );
+        let resp = match std::str::from_utf8(line) {
+            Ok(l) if l.trim().is_empty() => return Ok(()),
+            Ok(l) => handler.handle_line(l),
+            Err(e) => Response::err(format!("request is not UTF-8 (byte {})", e.valid_up_to())),
+        };
+        let Some(left) = remaining(deadline) else {
+            deadline_error();
+            return Err(io::ErrorKind::TimedOut.into());
+        };
+        stream.set_write_timeout(Some(left))?;
+        write_response(w, &resp)
+    };
+    loop {
+        // Answer every complete line in the buffer.
+        while let Some(nl) = buf[..len].iter().position(|&b| b == b'\n') {
+            answer(&buf[..nl], &mut w)?;
+            buf.copy_within(nl + 1..len, 0);
+            len -= nl + 1;
         }
-        if buf.last() != Some(&b'\n') && n > MAX_LINE_BYTES {
+        if len > MAX_LINE_BYTES {
+            let _ = stream.set_write_timeout(Some(REFUSAL_WRITE_TIMEOUT));
             write_response(
                 &mut w,
                 &Response::err(format!("request line longer than {MAX_LINE_BYTES} bytes")),
             )?;
+            drain(stream, &mut buf, deadline);
             return Ok(());
         }
-        let resp = match std::str::from_utf8(&buf) {
-            Ok(line) if line.trim().is_empty() => continue,
-            Ok(line) => handler.handle_line(line),
-            Err(e) => Response::err(format!("request is not UTF-8 (byte {})", e.valid_up_to())),
+        if stop.load(Ordering::Acquire) {
+            return Ok(());
+        }
+        let Some(left) = remaining(deadline) else {
+            deadline_error();
+            return Ok(());
         };
-        write_response(&mut w, &resp)?;
+        stream.set_read_timeout(Some(left))?;
+        match (&mut w).read(&mut buf[len..]) {
+            Ok(0) => {
+                if shared.evicted.load(Ordering::Acquire) {
+                    let _ = stream.set_write_timeout(Some(REFUSAL_WRITE_TIMEOUT));
+                    return write_response(
+                        &mut w,
+                        &Response::err(format!(
+                            "evicted: all {MAX_CONNECTIONS} connections were taken and this one \
+                             had gone longest without a complete request"
+                        )),
+                    );
+                }
+                // EOF: a last line without its newline is still a request.
+                if len > 0 && !stop.load(Ordering::Acquire) {
+                    answer(&buf[..len], &mut w)?;
+                }
+                return Ok(());
+            }
+            Ok(n) => len += n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock
+                        | io::ErrorKind::TimedOut
+                        | io::ErrorKind::Interrupted
+                ) => {} // the loop checks the deadline
+            Err(e) => return Err(e),
+        }
     }
-    Ok(())
+}
+
+/// After a refusal: stop sending, then read and discard what the client still sends, for at most
+/// [`REFUSAL_WRITE_TIMEOUT`] (and never past `deadline`), so that closing with unread input does
+/// not turn into a reset that could hide the refusal line from the client.
+fn drain(stream: &UnixStream, buf: &mut [u8], deadline: Instant) {
+    let _ = stream.shutdown(Shutdown::Write);
+    let until = deadline.min(Instant::now() + REFUSAL_WRITE_TIMEOUT);
+    let mut r = stream;
+    while let Some(left) = remaining(until) {
+        if stream.set_read_timeout(Some(left)).is_err() {
+            return;
+        }
+        match r.read(buf) {
+            Ok(0) | Err(_) => return,
+            Ok(_) => {}
+        }
+    }
 }
 
 /// Send one request to the server at `socket_path` and return its response (the
-/// `imagineuav instruct "..."` client).
+/// `imagineuav instruct "..."` client). The server's uid is checked (`SO_PEERCRED`: ours or
+/// root) before anything is sent.
 ///
 /// # Errors
-/// [`ControlError::Io`] (no server, timeout), [`ControlError::Protocol`] (bad response line).
+/// [`ControlError::ForeignServer`] (another user's server), [`ControlError::Io`] (no server,
+/// timeout), [`ControlError::Protocol`] (bad response line).
 pub fn client_request(socket_path: &Path, request: &Request) -> Result<Response, ControlError> {
     let p = socket_path;
     let stream = UnixStream::connect(p).map_err(io_err(p, "connect"))?;
+    let server_uid = peer_uid(&stream).map_err(io_err(p, "read the server's uid (SO_PEERCRED)"))?;
+    check_server_uid(p, server_uid, our_uid())?;
     stream
         .set_read_timeout(Some(IO_TIMEOUT))
+        .map_err(io_err(p, "set timeout"))?;
+    stream
+        .set_write_timeout(Some(IO_TIMEOUT))
         .map_err(io_err(p, "set timeout"))?;
     let mut w = stream.try_clone().map_err(io_err(p, "clone stream"))?;
     let mut line = serde_json::to_string(request).map_err(|e| ControlError::Protocol {
@@ -508,4 +857,72 @@ pub fn client_request(socket_path: &Path, request: &Request) -> Result<Response,
         path: p.to_path_buf(),
         what: format!("{e} in {:?}", resp.trim()),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const G: Duration = Duration::from_millis(250);
+
+    fn age(open_ms: u64, since_line_ms: u64) -> Option<ConnAge> {
+        Some(ConnAge {
+            open: Duration::from_millis(open_ms),
+            since_last_line: Duration::from_millis(since_line_ms),
+        })
+    }
+
+    #[test]
+    fn admission_takes_a_free_slot_first() {
+        assert_eq!(admit(&[None, None], G), Admission::Free(0));
+        assert_eq!(admit(&[age(9000, 9000), None], G), Admission::Free(1));
+    }
+
+    #[test]
+    fn admission_evicts_the_connection_longest_without_a_line() {
+        // a status poller (lines every 100 ms) and three trickling clients
+        let slots = [
+            age(4000, 80),
+            age(3000, 3000),
+            age(4500, 4500),
+            age(600, 600),
+        ];
+        assert_eq!(admit(&slots, G), Admission::Evict(2));
+        // ties go to the older connection
+        let slots = [age(700, 500), age(900, 500)];
+        assert_eq!(admit(&slots, G), Admission::Evict(1));
+        // every connection is a poller: the stalest poller still goes
+        let slots = [age(2000, 50), age(2000, 90), age(2000, 10)];
+        assert_eq!(admit(&slots, G), Admission::Evict(1));
+    }
+
+    #[test]
+    fn admission_spares_connections_within_the_grace_period() {
+        let slots = [age(100, 100), age(249, 249), age(10, 10), age(300, 0)];
+        assert_eq!(admit(&slots, G), Admission::Evict(3));
+        let flood = [age(100, 100), age(249, 249), age(10, 10), age(0, 0)];
+        assert_eq!(admit(&flood, G), Admission::Busy);
+        assert_eq!(admit(&[], G), Admission::Busy);
+    }
+
+    #[test]
+    fn instructions_leave_room_for_hold_and_land() {
+        let status = Arc::new(LatestSlot::new(StatusSnapshot::default()));
+        let (h, inbox) = Handler::new(status, 4);
+        let instruct = r#"{"cmd":"instruct","text":"go"}"#;
+        assert!(h.handle_line(instruct).ok);
+        assert!(h.handle_line(instruct).ok);
+        let r = h.handle_line(instruct);
+        assert!(
+            !r.ok
+                && r.error
+                    .as_deref()
+                    .is_some_and(|e| e.contains("kept for hold"))
+        );
+        assert!(h.handle_line(r#"{"cmd":"hold"}"#).ok);
+        assert!(h.handle_line(r#"{"cmd":"land"}"#).ok);
+        assert!(!h.handle_line(r#"{"cmd":"land"}"#).ok, "the queue is full");
+        assert!(inbox.try_recv().is_some());
+        assert!(h.handle_line(r#"{"cmd":"land"}"#).ok);
+    }
 }

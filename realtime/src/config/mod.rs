@@ -85,7 +85,8 @@ pub struct Config {
     pub failsafe: FailsafeSection,
     /// `[log]`
     pub log: LogSection,
-    /// `[control]`
+    /// `[control]` (may be left out: every key has a default)
+    #[serde(default)]
     pub control: ControlSection,
 }
 
@@ -265,8 +266,19 @@ pub struct LogSection {
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ControlSection {
-    /// Unix socket path.
+    /// Unix socket path; its folder must be ours with mode 0700 (`fly` creates it). Default:
+    /// [`crate::control::default_socket_path`] (`$XDG_RUNTIME_DIR/imagineuav/control.sock`, else
+    /// `/run/imagineuav/control.sock` for root, else `/tmp/imagineuav-<uid>/control.sock`).
+    #[serde(default = "crate::control::default_socket_path")]
     pub socket_path: PathBuf,
+}
+
+impl Default for ControlSection {
+    fn default() -> Self {
+        ControlSection {
+            socket_path: crate::control::default_socket_path(),
+        }
+    }
 }
 
 /// Why a deployment file was refused. `Display` is one line naming the file and the key.

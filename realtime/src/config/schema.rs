@@ -533,7 +533,7 @@ pub const SCHEMA: &[Param] = &[
         "",
         0.0,
         0.0,
-        true,
-        "Unix socket of the local control interface (mode 0600)",
+        false,
+        "Unix socket of the local control interface (mode 0600, in a folder of ours with mode 0700; default $XDG_RUNTIME_DIR/imagineuav/control.sock, else /run/imagineuav/control.sock for root, else /tmp/imagineuav-<uid>/control.sock)",
     ),
 ];

@@ -217,7 +217,8 @@ pub fn sim_config() -> Config {
 }
 
 /// The sim deployment for `fly::run` on threads: the link on a free loopback port (returned),
-/// the flight log under `dir/logs`, the control socket at `dir/ctl.sock`.
+/// the flight log under `dir/logs`, the control socket at `dir/control/ctl.sock` (a folder `fly`
+/// creates with mode 0700).
 pub fn threaded_config(dir: &std::path::Path) -> (Config, u16) {
     let mut cfg = sim_config();
     let port = UdpSocket::bind("127.0.0.1:0")
@@ -227,7 +228,7 @@ pub fn threaded_config(dir: &std::path::Path) -> (Config, u16) {
         .port();
     cfg.link.url = format!("udpin:127.0.0.1:{port}");
     cfg.log.dir = dir.join("logs");
-    cfg.control.socket_path = dir.join("ctl.sock");
+    cfg.control.socket_path = dir.join("control").join("ctl.sock");
     (cfg, port)
 }
 
