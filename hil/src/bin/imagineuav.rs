@@ -95,20 +95,26 @@ enum Command {
         spin_guard_us: f64,
     },
     /// Send an instruction to a running stack (`fly`) over its control socket.
+    ///
+    /// The socket is `--socket`, else `[control].socket_path` of `--config`, else the default
+    /// private path `fly` uses ($XDG_RUNTIME_DIR/imagineuav/control.sock, else
+    /// /run/imagineuav/control.sock for root, else /tmp/imagineuav-<uid>/control.sock). The
+    /// server must run as us or as root (checked with SO_PEERCRED before anything is sent).
     Instruct {
         /// The instruction, e.g. "fly through the corridor and rise above the shelf".
         text: String,
-        /// Control socket (default: `[control].socket_path` of configs/px4_sitl.toml).
-        #[arg(long)]
-        socket: Option<PathBuf>,
+        #[command(flatten)]
+        target: SocketArgs,
     },
     /// Ask a running stack for its status, or to hold or land.
+    ///
+    /// The socket is chosen as for `instruct`: `--socket`, else the `--config` file's, else the
+    /// default private path; a server of another user is refused.
     Control {
         /// status | hold | land
         request: String,
-        /// Control socket (default: `[control].socket_path` of configs/px4_sitl.toml).
-        #[arg(long)]
-        socket: Option<PathBuf>,
+        #[command(flatten)]
+        target: SocketArgs,
     },
     /// The fault-injection flight suite on the simulated PX4: link cut, odometry dropout, pilot
     /// takeover, inference stall, NaN/garbage polylines, infeasible reference, hung loop, CPU hog,
@@ -125,6 +131,32 @@ enum Command {
         #[arg(long, default_value = "../shared/data/px4_response")]
         data: PathBuf,
     },
+}
+
+/// Which control socket a client talks to.
+#[derive(clap::Args)]
+struct SocketArgs {
+    /// The deployment file `fly` runs with: its `[control].socket_path` (or that key's default).
+    #[arg(long, conflicts_with = "socket")]
+    config: Option<PathBuf>,
+    /// The control socket itself.
+    #[arg(long)]
+    socket: Option<PathBuf>,
+}
+
+impl SocketArgs {
+    /// `--socket`, else the `--config` file's socket, else the default `fly` uses without one.
+    fn resolve(self) -> Result<PathBuf> {
+        if let Some(s) = self.socket {
+            return Ok(s);
+        }
+        match self.config {
+            Some(c) => Ok(realtime::config::Config::load(&workspace_path(&c))?
+                .control
+                .socket_path),
+            None => Ok(realtime::control::default_socket_path()),
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -410,16 +442,10 @@ fn cmd_bench(what: &str, json: bool, n: usize, spin_guard_us: f64) -> Result<()>
     Ok(())
 }
 
-fn default_socket() -> PathBuf {
-    realtime::config::Config::load(&realtime::config::configs_dir().join("px4_sitl.toml"))
-        .map(|c| c.control.socket_path)
-        .unwrap_or_else(|_| PathBuf::from("/tmp/imagineuav-sitl.sock"))
-}
-
-fn cmd_control(request: realtime::control::Request, socket: Option<PathBuf>) -> Result<()> {
-    let socket = socket.unwrap_or_else(default_socket);
-    let r = realtime::control::client_request(&socket, &request)
-        .with_context(|| format!("control socket {}", socket.display()))?;
+fn cmd_control(request: realtime::control::Request, target: SocketArgs) -> Result<()> {
+    let socket = target.resolve()?;
+    // The error names the socket path already.
+    let r = realtime::control::client_request(&socket, &request)?;
     println!("{}", serde_json::to_string_pretty(&r)?);
     if !r.ok {
         bail!("refused: {}", r.error.unwrap_or_default());
@@ -485,15 +511,15 @@ fn run(cli: Cli) -> Result<()> {
             n,
             spin_guard_us,
         } => cmd_bench(&what, json, n, spin_guard_us),
-        Command::Instruct { text, socket } => cmd_control(Request::Instruct { text }, socket),
-        Command::Control { request, socket } => {
+        Command::Instruct { text, target } => cmd_control(Request::Instruct { text }, target),
+        Command::Control { request, target } => {
             let r = match request.as_str() {
                 "status" => Request::Status,
                 "hold" => Request::Hold,
                 "land" => Request::Land,
                 other => bail!("unknown control request `{other}`; choose status, hold or land"),
             };
-            cmd_control(r, socket)
+            cmd_control(r, target)
         }
         Command::Px4Response { data } => cmd_px4_response(data),
         Command::Faults { logs } => {
