@@ -204,3 +204,33 @@ fn a_reference_through_the_ground_is_planned_above_it() {
     );
     assert!(low_flown >= floor, "flew down to {low_flown:.3} m");
 }
+
+#[test]
+fn the_grounds_credit_lets_the_plan_come_closer_but_never_through() {
+    let reference = into_the_ground();
+    let start = StartState::at_rest(Vec3::new(0.0, 0.0, 2.0));
+    let params = PlannerParams::default();
+    let credit = 0.2;
+    let mut ground = map(true);
+    ground.set_ground_credit_m(credit);
+    assert_eq!(ground.ground_credit_m(), credit);
+    assert!((ground.distance(&Vec3::new(1.0, 0.0, 0.3)) - 0.5).abs() < 1e-12);
+    assert!(
+        ground.is_occupied(&Vec3::new(1.0, 0.0, -0.01)),
+        "occupancy unchanged"
+    );
+    let mut planner = Planner::new(params).expect("planner");
+    let out = planner.replan(&start, &reference, &ground, &mut NoDeadline);
+    assert!(out.is_ok(), "{out:?}");
+    let low = lowest_z_m(&planner);
+    let floor = params.d_min_m - credit - params.clearance_tolerance_m;
+    assert!(low >= floor, "went down to {low:.3} m");
+    assert!(
+        low < params.d_min_m - params.clearance_tolerance_m,
+        "the credit let it no lower: {low:.3} m"
+    );
+    for bad in [-1.0, f64::NAN] {
+        ground.set_ground_credit_m(bad);
+        assert_eq!(ground.ground_credit_m(), 0.0);
+    }
+}

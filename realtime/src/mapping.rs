@@ -17,6 +17,13 @@
 //! ground), set before the first cloud, so the planner keeps its clearance above the ground and
 //! no trajectory goes through it even where the LiDAR has not seen the ground (or returns no
 //! ground points at all, as the simulated one does). See `planner::map` ("The ground").
+//!
+//! The ground carries a credit of [`GROUND_CREDIT_M`]: the planner keeps `d_min - 0.4 m` from
+//! it instead of `d_min`, i.e. 0.3 m with the shipped configs' `d_min_m = 0.7` (sized for
+//! obstacles seen by the LiDAR and passed at speed with PX4's lag; the ground is flat, known
+//! and PX4 holds height to ~0.1 m). Imagined paths fly as low as the fence floor
+//! (`failsafe.fence_min_altitude_m`, 0.5 m; UAV-Flow's descents are clamped there), which `d_min`
+//! from the ground would forbid. A `d_min_m` below 0.6 m leaves less than 0.2 m of clearance.
 
 use planner::map::{LocalMap, MapConfig, MapError};
 use planner::Vec3;
@@ -134,6 +141,10 @@ pub struct MapView {
 /// Height of the ground plane of the stack's maps in the take-off frame, m (ENU z).
 pub const GROUND_Z_M: f64 = 0.0;
 
+/// The ground's credit in the stack's maps, m (see the module docs): the planner keeps
+/// `d_min - GROUND_CREDIT_M` from the ground, 0.3 m with the shipped `d_min_m = 0.7`.
+pub const GROUND_CREDIT_M: f64 = 0.4;
+
 /// A map channel: builder and view over four [`LocalMap`]s of `cfg` (allocated here), each with
 /// the ground plane at [`GROUND_Z_M`].
 ///
@@ -142,6 +153,7 @@ pub const GROUND_Z_M: f64 = 0.0;
 pub fn map_channel(cfg: MapConfig) -> Result<(MapBuilder, MapView), MapError> {
     let mut master = LocalMap::new(cfg)?;
     master.set_ground_z_m(Some(GROUND_Z_M));
+    master.set_ground_credit_m(GROUND_CREDIT_M);
     let (writer, reader) = triple_buffer(master.clone(), master.clone(), master.clone());
     Ok((
         MapBuilder {
@@ -274,13 +286,15 @@ mod tests {
         let (mut b, mut v) = map_channel(cfg).expect("map");
         // before the first publication: the view's initial buffer
         assert_eq!(v.map().ground_z_m(), Some(GROUND_Z_M));
+        assert_eq!(v.map().ground_credit_m(), GROUND_CREDIT_M);
+        // 0.3 m above the ground reads 0.7 m: the shipped d_min is met 0.3 m above the ground
         let (d, g) = v.map().distance_and_gradient(&Vec3::new(0.0, 0.0, 0.3));
-        assert!((d - 0.3).abs() < 1e-12 && g == Vec3::z(), "{d} {g}");
+        assert!((d - 0.7).abs() < 1e-12 && g == Vec3::z(), "{d} {g}");
         assert!(v.map().distance(&Vec3::new(0.0, 0.0, -0.5)) < 0.0);
         b.push_point_cloud(&[Vec3::new(20.0, 0.0, 1.0)], &Vec3::new(20.0, 0.0, 1.0));
         assert!(v.refresh());
         assert_eq!(v.map().ground_z_m(), Some(GROUND_Z_M));
         assert!(v.map().is_occupied(&Vec3::new(20.0, 1.0, -0.01)));
-        assert!((v.map().distance(&Vec3::new(21.0, 1.0, 0.2)) - 0.2).abs() < 1e-12);
+        assert!((v.map().distance(&Vec3::new(21.0, 1.0, 0.2)) - 0.6).abs() < 1e-12);
     }
 }

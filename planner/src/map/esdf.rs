@@ -367,8 +367,9 @@ impl LocalMap {
         let gy = lerp(c10 - c00, c11 - c01, tz);
         let gz = c1 - c0;
         // The ground: the distance to the union of the grid's obstacles and the half-space
-        // below the ground is the smaller of the two (minus infinity: never smaller).
-        let h = p[2] - self.ground_z_m;
+        // below the ground is the smaller of the two (minus infinity: never smaller); the
+        // ground's credit lets the planner come closer to it than to obstacles.
+        let h = p[2] - self.ground_z_m + self.ground_credit_m;
         if h < d {
             return (h, Vec3::z());
         }

@@ -102,6 +102,8 @@ pub struct LocalMap {
     /// Height of the ground plane (m, ENU z): everything at or below it is occupied (minus
     /// infinity: no ground). See "The ground" in the module docs.
     pub(crate) ground_z_m: f64,
+    /// Added to the height above the ground where the field reads it (m, >= 0).
+    pub(crate) ground_credit_m: f64,
 }
 
 fn positive(field: &'static str, value: f64) -> Result<f64, MapError> {
@@ -184,6 +186,7 @@ impl LocalMap {
             cap_m: extent_m.norm() as f32,
             stale: true,
             ground_z_m: f64::NEG_INFINITY,
+            ground_credit_m: 0.0,
         };
         map.origin_idx = map.origin_for(&Vec3::zeros());
         map.update_esdf();
@@ -302,6 +305,23 @@ impl LocalMap {
     /// The ground plane's height (m), `None` when the map has none.
     pub fn ground_z_m(&self) -> Option<f64> {
         self.ground_z_m.is_finite().then_some(self.ground_z_m)
+    }
+
+    /// Sets the ground's credit (m, 0 by default; negative or non-finite: 0): where the ground
+    /// is the nearer, the field reads the height above it plus `credit_m`, so a planner that
+    /// keeps `d_min` from every obstacle keeps `d_min - credit_m` from the ground (see "The
+    /// ground" in the module docs). Occupancy ([`is_occupied`](Self::is_occupied)) is unchanged.
+    pub fn set_ground_credit_m(&mut self, credit_m: f64) {
+        self.ground_credit_m = if credit_m.is_finite() && credit_m > 0.0 {
+            credit_m
+        } else {
+            0.0
+        };
+    }
+
+    /// The ground's credit (m).
+    pub fn ground_credit_m(&self) -> f64 {
+        self.ground_credit_m
     }
 
     /// `Some(true)` when the cell is occupied, `None` for an index outside the window.

@@ -38,9 +38,16 @@
 //! the grid's obstacles and the ground, exact above both), with the gradient `+z` where the
 //! ground is the nearer. One subtraction and one compare per query, nothing to rebuild when the
 //! window moves; the grid, the ESDF transform and its cost are unchanged. A map has no ground
-//! until one is set; the stack's maps (`realtime::mapping`) set it at z = 0 of the take-off
-//! frame, so the optimiser keeps `d_min` above the ground and validation rejects any trajectory
-//! through it.
+//! until one is set.
+//!
+//! [`LocalMap::set_ground_credit_m`] adds a credit `c` to the ground term only:
+//! `min(esdf(p), p.z - ground_z_m + c)`. The planner keeps `d_min` from whatever the field
+//! reads, so it keeps `d_min - c` from the ground: the ground is flat, known exactly and PX4
+//! holds height to ~0.1 m, while `d_min` is sized for obstacles seen by the LiDAR and passed at
+//! speed with PX4's lag. The stack's maps (`realtime::mapping`) set the ground at z = 0 of the
+//! take-off frame with a credit of 0.4 m (0.3 m of clearance with the shipped `d_min` of
+//! 0.7 m), so validation rejects every trajectory that comes within 0.3 m of the ground (minus
+//! the validation tolerance), let alone through it.
 //!
 //! ## The transform
 //! Exact squared Euclidean distances by separable passes: a binary pass along x, then a
