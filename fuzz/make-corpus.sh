@@ -177,6 +177,14 @@ def model_seed(frames, window, stride, conf):
 put("model_outputs", model_seed(9, 5, 2, 0.9), "clip9")
 put("model_outputs", model_seed(33, 16, 8, 0.6), "clip33")
 put("model_outputs", model_seed(12, 4, 3, 0.1), "lowconf")
+
+# udp_peer: mode byte (0 none, 1 signing required, 2 optional), then operations (low 3 bits:
+# 0/1 autopilot frame, 2 raw bytes, 3 cut frame, 4 bad CRC, 5 replay, 6 forged / wrong key,
+# 7 time step; high nibble picks the attacker). See firmware_io/tests/peer_rule/mod.rs.
+for mode in range(3):
+    put("udp_peer", bytes([mode, 0, 1, 1, 2, 0x12, 9, 0xFD, 0xFF, 0, 0, 0, 1, 1, 0, 0, 0, 1, 3]), f"partial{mode}")
+    put("udp_peer", bytes([mode, 0, 1, 0x25, 0, 1, 2, 0x36, 0, 0, 0x46, 1, 1, 7, 60, 0x16, 0, 1]), f"replay{mode}")
+    put("udp_peer", bytes([mode, 0x16, 0, 0, 0, 4, 7, 80, 0x26, 1, 1, 0, 3, 0x34, 7, 3, 0x44, 5]), f"forge{mode}")
 PY
 if [ -d "$root/fuzz/seeds" ]; then
     for d in "$root"/fuzz/seeds/*/; do
