@@ -88,16 +88,31 @@ impl LinkConfig {
 }
 
 /// Reads a 32-byte signing key: either exactly 32 raw bytes, or 64 hex digits (whitespace around
-/// them is ignored).
+/// them is ignored). The file must be private: one that group or others may read (any of the
+/// mode bits 0o077) is refused, as ssh refuses a private key others can read.
 ///
 /// # Errors
-/// [`LinkError::BadKey`] naming the file.
+/// [`LinkError::BadKey`] naming the file: unreadable, not private, or not a key.
 pub fn load_signing_key(path: &Path) -> Result<[u8; 32], LinkError> {
     let bad = |reason: String| LinkError::BadKey {
         path: path.to_path_buf(),
         reason,
     };
     let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(path)
+            .map_err(|e| bad(e.to_string()))?
+            .permissions()
+            .mode();
+        if mode & 0o077 != 0 {
+            return Err(bad(format!(
+                "mode {:04o} lets group or others read it: the key must be private (chmod 600 {})",
+                mode & 0o7777,
+                path.display()
+            )));
+        }
+    }
     if bytes.len() == 32 {
         let mut key = [0u8; 32];
         key.copy_from_slice(&bytes);
@@ -127,19 +142,47 @@ pub fn load_signing_key(path: &Path) -> Result<[u8; 32], LinkError> {
 mod tests {
     use super::*;
 
+    fn private(path: &Path, contents: &[u8]) {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::write(path, contents).unwrap();
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+
     #[test]
     fn key_hex_and_raw() {
         let dir = tempfile::tempdir().unwrap();
         let hex = dir.path().join("k.hex");
-        std::fs::write(&hex, format!("{}\n", "0a".repeat(32))).unwrap();
+        private(&hex, format!("{}\n", "0a".repeat(32)).as_bytes());
         assert_eq!(load_signing_key(&hex).unwrap(), [10u8; 32]);
         let raw = dir.path().join("k.bin");
-        std::fs::write(&raw, [7u8; 32]).unwrap();
+        private(&raw, &[7u8; 32]);
         assert_eq!(load_signing_key(&raw).unwrap(), [7u8; 32]);
-        let bad = dir.path().join("k.bad");
-        std::fs::write(&bad, "zz").unwrap();
-        let e = load_signing_key(&bad).unwrap_err().to_string();
-        assert!(e.contains("k.bad"), "{e}");
+        for (name, contents) in [
+            ("k.bad", &b"zz"[..]),
+            ("k.short", &b"0a0a0a"[..]),
+            ("k.empty", &b""[..]),
+        ] {
+            let bad = dir.path().join(name);
+            private(&bad, contents);
+            let e = load_signing_key(&bad).unwrap_err().to_string();
+            assert!(e.contains(name), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_key_others_can_read_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let k = dir.path().join("k.hex");
+        private(&k, "0a".repeat(32).as_bytes());
+        for mode in [0o644, 0o640, 0o604, 0o660] {
+            std::fs::set_permissions(&k, std::fs::Permissions::from_mode(mode)).unwrap();
+            let e = load_signing_key(&k).unwrap_err().to_string();
+            assert!(e.contains("k.hex") && e.contains("chmod 600"), "{e}");
+            assert!(e.contains(&format!("{mode:04o}")), "{e}");
+        }
+        std::fs::set_permissions(&k, std::fs::Permissions::from_mode(0o400)).unwrap();
+        assert!(load_signing_key(&k).is_ok());
     }
 
     #[test]

@@ -20,6 +20,10 @@ fn signed_link_against_pymavlink() {
     let dir = tempfile::tempdir().unwrap();
     let key_file = dir.path().join("link.key");
     std::fs::write(&key_file, hex(&key)).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
     let loaded = firmware_io::load_signing_key(&key_file).unwrap();
     let signing = Some(SigningSetup {
         key: loaded,

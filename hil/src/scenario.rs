@@ -241,7 +241,15 @@ impl Scenario {
             file: file.to_string(),
             message: m,
         };
-        let s: Scenario = toml::from_str(text).map_err(|e| err(e.message().replace('\n', " ")))?;
+        // The message alone ("invalid type: string, expected f64") does not say which key: add
+        // the line, its text and its section.
+        let s: Scenario = toml::from_str(text).map_err(|e| {
+            err(format!(
+                "{}{}",
+                e.message().replace('\n', " "),
+                realtime::config::line_col(text, e.span())
+            ))
+        })?;
         s.validate().map_err(err)?;
         Ok(s)
     }
@@ -484,6 +492,19 @@ max_time_s = 40
         assert_eq!(s.category, Category::Pass);
         assert_eq!(s.goal_enu_m(), Vector3::new(10.0, 0.0, 2.0));
         assert_eq!(imagined_polyline(&s).map(|p| p.len()), Some(2));
+    }
+
+    #[test]
+    fn a_type_error_names_the_key_and_its_line() {
+        let e = Scenario::from_toml_str(
+            &OK.replace("takeoff_alt_m = 2", "takeoff_alt_m = \"high\""),
+            "x.toml",
+        )
+        .expect_err("a string altitude")
+        .to_string();
+        assert!(e.contains("x.toml"), "{e}");
+        assert!(e.contains("line 7"), "{e}");
+        assert!(e.contains("takeoff_alt_m") && e.contains("[start]"), "{e}");
     }
 
     #[test]

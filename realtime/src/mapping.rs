@@ -145,12 +145,45 @@ pub const GROUND_Z_M: f64 = 0.0;
 /// `d_min - GROUND_CREDIT_M` from the ground, 0.3 m with the shipped `d_min_m = 0.7`.
 pub const GROUND_CREDIT_M: f64 = 0.4;
 
+/// Copies of the map the mapping pipeline keeps: the master the builder writes and the three
+/// buffers of the triple buffer the planner reads.
+pub const MAP_COPIES: usize = 4;
+
+/// The most memory the maps may take [bytes]: 1 GiB, a quarter of the smallest Orin NX (shared
+/// with the GPU and the inference models). A 100 m cube at 0.2 m would need 7 GiB.
+pub const MAX_MAP_MEMORY_BYTES: usize = 1 << 30;
+
+/// What the mapping pipeline's maps take for `cfg`: (cells per axis, bytes of all
+/// [`MAP_COPIES`]), computed without allocating.
+///
+/// # Errors
+/// The configuration is invalid, or the maps would exceed [`MAX_MAP_MEMORY_BYTES`]
+/// ([`MapError::OverMemoryLimit`]).
+pub fn map_memory(cfg: &MapConfig) -> Result<([usize; 3], usize), MapError> {
+    let f = LocalMap::footprint(cfg)?;
+    let bytes = f.bytes.saturating_mul(MAP_COPIES);
+    if bytes > MAX_MAP_MEMORY_BYTES {
+        let [nx, ny, nz] = f.dims;
+        return Err(MapError::OverMemoryLimit {
+            nx,
+            ny,
+            nz,
+            copies: MAP_COPIES,
+            mib: bytes as f64 / (1 << 20) as f64,
+            limit_mib: MAX_MAP_MEMORY_BYTES as f64 / (1 << 20) as f64,
+        });
+    }
+    Ok((f.dims, bytes))
+}
+
 /// A map channel: builder and view over four [`LocalMap`]s of `cfg` (allocated here), each with
-/// the ground plane at [`GROUND_Z_M`].
+/// the ground plane at [`GROUND_Z_M`]. A map over [`MAX_MAP_MEMORY_BYTES`] is refused before
+/// anything is allocated.
 ///
 /// # Errors
 /// The map configuration is refused ([`MapError`]).
 pub fn map_channel(cfg: MapConfig) -> Result<(MapBuilder, MapView), MapError> {
+    map_memory(&cfg)?;
     let mut master = LocalMap::new(cfg)?;
     master.set_ground_z_m(Some(GROUND_Z_M));
     master.set_ground_credit_m(GROUND_CREDIT_M);

@@ -47,7 +47,11 @@ enum Command {
         #[arg(long)]
         scenario: Option<PathBuf>,
     },
-    /// Check a deployment file: prints every value with its unit, or the first error.
+    /// Check a deployment file as `fly` would: the schema (every key's type, unit and range;
+    /// TOML errors with line and column), then every start-up check (link URL and ports, the
+    /// signing key and its mode, the log and socket folders, the map's memory against its limit,
+    /// models and frames when inference is enabled). Prints each value with its unit and each
+    /// check; exits 1 when anything would stop `fly`.
     CheckConfig {
         /// The deployment file.
         config: PathBuf,
@@ -333,10 +337,47 @@ fn cmd_sim(a: SimArgs) -> Result<()> {
 }
 
 fn cmd_check_config(path: PathBuf) -> Result<()> {
+    use std::io::Write;
+    let path = workspace_path(&path);
+    // Schema errors name the key, the value, the unit and the range; TOML errors the line.
     let cfg = realtime::config::Config::load(&path)?;
-    println!("{}: valid ({})", path.display(), cfg.deployment.name);
-    for p in realtime::config::SCHEMA {
-        println!("  {:<36} {:<8} {}", p.key, p.unit, p.doc);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let findings = realtime::preflight::checks(&cfg);
+    let errors = findings.iter().filter(|f| !f.ok).count();
+    let mut out = format!(
+        "{}: deployment \"{}\"\nvalues (as written; absent keys take their defaults):\n",
+        path.display(),
+        cfg.deployment.name
+    );
+    for line in realtime::preflight::values(&text) {
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out.push_str("start-up checks (the same ones `fly` runs before it opens anything):\n");
+    for f in &findings {
+        out.push_str(&format!(
+            "  {:<5} {}: {}\n",
+            if f.ok { "ok" } else { "ERROR" },
+            f.subject,
+            f.text
+        ));
+    }
+    if errors == 0 {
+        out.push_str(&format!("{}: valid\n", path.display()));
+    }
+    // A closed pipe (`check-config F | head -1`) is not an error of the check.
+    let mut so = std::io::stdout().lock();
+    match so.write_all(out.as_bytes()).and_then(|()| so.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+        r => r.context("writing to stdout")?,
+    }
+    if errors > 0 {
+        bail!(
+            "{}: {errors} start-up check(s) failed; the first: {}",
+            path.display(),
+            realtime::preflight::first_error(&findings).unwrap_or_default()
+        );
     }
     Ok(())
 }
@@ -472,6 +513,14 @@ fn cmd_px4_response(data: PathBuf) -> Result<()> {
 
 fn cmd_fly(config: PathBuf, scenario: Option<PathBuf>) -> Result<()> {
     let cfg = realtime::config::Config::load(&workspace_path(&config))?;
+    // The checks `check-config` prints, before anything is opened.
+    if let Some(e) = realtime::preflight::first_error(&realtime::preflight::checks(&cfg)) {
+        bail!(
+            "{}: {e} (imagineuav check-config {} lists every check)",
+            config.display(),
+            config.display()
+        );
+    }
     let mut opts = realtime::fly::FlyOptions::default();
     if let Some(f) = scenario {
         let s = hil::scenario::Scenario::load(&workspace_path(&f))?;
@@ -540,6 +589,20 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// The error and its causes on one line, each cause once: error types that already print their
+/// source (`"...: {0}"`) would otherwise repeat it for every level of the chain.
+fn error_line(e: &anyhow::Error) -> String {
+    let mut line = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !line.contains(&c) {
+            line.push_str(": ");
+            line.push_str(&c);
+        }
+    }
+    line
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let filter = tracing_subscriber::EnvFilter::try_new(&cli.log)
@@ -551,7 +614,7 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("imagineuav: error: {e:#}");
+            eprintln!("imagineuav: error: {}", error_line(&e));
             ExitCode::FAILURE
         }
     }

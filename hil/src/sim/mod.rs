@@ -640,10 +640,23 @@ impl SimRun {
                 "{collisions} collision(s) ({ground_contacts} with the ground), min clearance {min_clearance_m:.2} m"
             )
         } else if !reached_in_time {
-            format!(
-                "goal missed by {goal_error_m:.2} m (radius {} m)",
-                scn.success.radius_m
-            )
+            // Reached, but after max_time_s, is a late arrival, not a miss.
+            let first_arrival_s = trace
+                .p_enu_m
+                .iter()
+                .zip(&trace.t_s)
+                .find(|(p, t)| **t >= t0 && (*p - goal).norm() <= scn.success.radius_m)
+                .map(|(_, t)| t - t0);
+            match first_arrival_s {
+                Some(dt) => format!(
+                    "goal reached late: {dt:.1} s after the start of Follow (limit {} s)",
+                    scn.success.max_time_s
+                ),
+                None => format!(
+                    "goal missed by {goal_error_m:.2} m (radius {} m)",
+                    scn.success.radius_m
+                ),
+            }
         } else if scn.success.coverage.is_some_and(|c| covered < c) {
             format!(
                 "flew past only {:.0} % of the imagined path (needs {:.0} %)",

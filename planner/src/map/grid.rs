@@ -50,6 +50,31 @@ pub enum MapError {
         /// Cells along z.
         nz: usize,
     },
+    /// The map's buffers (all copies the caller keeps) would exceed the caller's memory limit.
+    #[error("map of {nx} x {ny} x {nz} cells needs {mib:.0} MiB ({copies} copies), more than the limit of {limit_mib:.0} MiB: use a smaller map.size_m or a coarser map.resolution_m")]
+    OverMemoryLimit {
+        /// Cells along x.
+        nx: usize,
+        /// Cells along y.
+        ny: usize,
+        /// Cells along z.
+        nz: usize,
+        /// How many copies of the map the caller keeps.
+        copies: usize,
+        /// What they would take [MiB].
+        mib: f64,
+        /// The limit [MiB].
+        limit_mib: f64,
+    },
+}
+
+/// What a map of a given configuration occupies ([`LocalMap::footprint`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MapFootprint {
+    /// Cells along x, y, z.
+    pub dims: [usize; 3],
+    /// Bytes of one map's buffers (heap; the struct itself is not counted).
+    pub bytes: usize,
 }
 
 /// Occupancy value of a free cell.
@@ -119,14 +144,13 @@ fn positive(field: &'static str, value: f64) -> Result<f64, MapError> {
 }
 
 impl LocalMap {
-    /// Builds an empty window centred on the ENU origin (call [`recenter`](Self::recenter) to
-    /// move it). Allocates every buffer the map will ever use.
+    /// Cells (x, y, z) and bytes that [`LocalMap::new`] would allocate for `cfg`, computed
+    /// without allocating: what a start-up check prints against a memory limit before a map of
+    /// several GiB is attempted.
     ///
     /// # Errors
-    /// [`MapError::BadConfig`] for a non-finite or non-positive size or resolution, a negative
-    /// or over-large inflation; [`MapError::BadDims`] when an axis has fewer than 2 or too many
-    /// cells.
-    pub fn new(cfg: MapConfig) -> Result<LocalMap, MapError> {
+    /// As [`LocalMap::new`].
+    pub fn footprint(cfg: &MapConfig) -> Result<MapFootprint, MapError> {
         let res = positive("resolution_m", cfg.resolution_m)?;
         let names = ["size_m.x", "size_m.y", "size_m.z"];
         let mut dims = [0usize; 3];
@@ -159,6 +183,29 @@ impl LocalMap {
         if bad || nx * ny * nz > MAX_CELLS {
             return Err(MapError::BadDims { nx, ny, nz });
         }
+        let n = nx * ny * nz;
+        let longest = nx.max(ny).max(nz);
+        // occ + occ_scratch (u8), sq_out + sq_in (u32), dist_m (f32) per cell; the column masks
+        // per (x, z) and (x, y) (u8); two lane buffers (i16); three u32 and two i64 line buffers.
+        let bytes = n * (1 + 1 + 4 + 4 + 4)
+            + nx * nz
+            + nx * ny
+            + 2 * nx * ny.max(nz) * 2
+            + longest * (3 * 4 + 2 * 8);
+        Ok(MapFootprint { dims, bytes })
+    }
+
+    /// Builds an empty window centred on the ENU origin (call [`recenter`](Self::recenter) to
+    /// move it). Allocates every buffer the map will ever use.
+    ///
+    /// # Errors
+    /// [`MapError::BadConfig`] for a non-finite or non-positive size or resolution, a negative
+    /// or over-large inflation; [`MapError::BadDims`] when an axis has fewer than 2 or too many
+    /// cells.
+    pub fn new(cfg: MapConfig) -> Result<LocalMap, MapError> {
+        let MapFootprint { dims, .. } = Self::footprint(&cfg)?;
+        let res = cfg.resolution_m;
+        let [nx, ny, nz] = dims;
         let n = nx * ny * nz;
         let longest = nx.max(ny).max(nz);
         let stamp = sphere_stamp(cfg.inflation_m / res);
@@ -557,6 +604,42 @@ mod tests {
             size_m: Vec3::new(2.0, 1.5, 1.0),
             resolution_m: 0.1,
             inflation_m: 0.0,
+        }
+    }
+
+    #[test]
+    fn footprint_is_what_new_allocates() {
+        for c in [
+            cfg(),
+            MapConfig {
+                size_m: Vec3::new(5.5, 3.0, 7.25),
+                resolution_m: 0.1,
+                inflation_m: 0.2,
+            },
+        ] {
+            let f = LocalMap::footprint(&c).unwrap();
+            let m = LocalMap::new(c).unwrap();
+            assert_eq!(f.dims, m.dims);
+            let held = m.occ.len()
+                + m.occ_scratch.len()
+                + 4 * (m.sq_out.len() + m.sq_in.len() + m.dist_m.len())
+                + m.any_y.len()
+                + m.any_z.len()
+                + 2 * (m.lane_in.len() + m.lane_acc.len())
+                + 4 * (m.line_f.len() + m.line_g.len() + m.line_out.len())
+                + 8 * (m.env_v.len() + m.env_f.len());
+            assert_eq!(f.bytes, held);
+        }
+        // The issue-12 config (100 m cube at 0.2 m) is refused by the cell limit or costs GiB:
+        // either way it is known before anything is allocated.
+        let big = MapConfig {
+            size_m: Vec3::new(100.0, 100.0, 100.0),
+            resolution_m: 0.2,
+            inflation_m: 0.0,
+        };
+        match LocalMap::footprint(&big) {
+            Ok(f) => assert!(f.bytes > 1 << 30, "{f:?}"),
+            Err(e) => assert!(matches!(e, MapError::BadDims { .. }), "{e}"),
         }
     }
 

@@ -72,4 +72,6 @@ mod grid;
 pub mod octomap;
 pub mod shapes;
 
-pub use grid::{LocalMap, MapConfig, MapError, MAX_CELLS, MAX_CELLS_PER_AXIS, MAX_INFLATION_CELLS};
+pub use grid::{
+    LocalMap, MapConfig, MapError, MapFootprint, MAX_CELLS, MAX_CELLS_PER_AXIS, MAX_INFLATION_CELLS,
+};

@@ -304,7 +304,39 @@ impl fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
-fn range_text(p: &Param) -> String {
+/// Where `span` starts in `text`, for a TOML error: ` at line L, column C` (1-based) followed by
+/// the line itself and its `[section]` where there is one, e.g.
+/// `` at line 7, column 17 (`takeoff_alt_m = "high"` in [start]) ``; "" without a span.
+pub fn line_col(text: &str, span: Option<std::ops::Range<usize>>) -> String {
+    let Some(span) = span else {
+        return String::new();
+    };
+    let at = span.start.min(text.len());
+    let before = text.get(..at).unwrap_or("");
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    let here = text.lines().nth(line - 1).unwrap_or("").trim();
+    let section = text
+        .lines()
+        .take(line)
+        .map(str::trim)
+        .filter(|l| l.starts_with('['))
+        .last()
+        .filter(|s| *s != here);
+    let mut out = format!(" at line {line}, column {col}");
+    if !here.is_empty() {
+        let shown: String = here.chars().take(80).collect();
+        out.push_str(&format!(" (`{shown}`"));
+        if let Some(sec) = section {
+            out.push_str(&format!(" in {sec}"));
+        }
+        out.push(')');
+    }
+    out
+}
+
+/// The allowed range of a parameter as error text ("allowed range 1 ..= 10 m").
+pub fn range_text(p: &Param) -> String {
     let unit = if p.unit.is_empty() {
         String::new()
     } else {
@@ -352,7 +384,11 @@ impl Config {
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             err(
                 "",
-                format!("not valid TOML: {}", e.message().replace('\n', " ")),
+                format!(
+                    "not valid TOML{}: {}",
+                    line_col(text, e.span()),
+                    e.message().replace('\n', " ")
+                ),
             )
         })?;
         validate_table(&table, source_name)?;

@@ -29,7 +29,6 @@ use crate::stack::{
 };
 use crate::stats::{LatencyStats, Stage};
 use crate::ulog::logger::{FlightLogger, LogError, LogSink, LoggerConfig};
-use crate::ulog::LogLevel;
 use firmware_io::{Health, Link, Offboard};
 use planner::Vec3;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -636,20 +635,14 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     status.link = link_res.link;
     status.mapping = map_stats;
     let summary = FlightSummary { status, latency };
-    let report = summary.report();
-    println!("{report}");
+    // The caller prints the summary (once); the scheduling warnings belong to this run.
     for w in &loop_res.sched_warnings {
         println!("warning: {w}");
     }
     if let Some(l) = logger {
+        // The latency lines close the log once, written by the logger after the queue drained.
         let end = us(clock.now_ns());
-        if let Some(s) = &sink {
-            for line in summary.latency.log_lines() {
-                s.log(LogLevel::Info, end, &line);
-            }
-        }
-        let lines = summary.latency.log_lines();
-        l.finish(end, &lines)?;
+        l.finish(end, &summary.latency.log_lines())?;
     }
     Ok(summary)
 }
