@@ -65,6 +65,7 @@
 //! analytic worlds give the ground truth the grid is tested against and the exact validation
 //! of a final trajectory.
 
+mod bvh;
 mod edt;
 mod esdf;
 mod forest;
