@@ -126,7 +126,10 @@ fn run(attack: Attack, signed: bool) -> Outcome {
     let mut state = VehicleState::default();
     while link.peer().is_none() {
         link.poll(now_ns(), &mut state);
-        assert!(clock.elapsed() < Duration::from_secs(10), "autopilot never heard");
+        assert!(
+            clock.elapsed() < Duration::from_secs(10),
+            "autopilot never heard"
+        );
         std::thread::sleep(Duration::from_millis(1));
     }
 

@@ -41,7 +41,10 @@ fn the_peer_never_moves_to_a_sender_without_a_valid_frame() {
         assert!(t.attacker_datagrams > 10_000, "{t:?}");
         assert!(t.autopilot_peer_steps > 10_000, "{t:?}");
     }
-    assert!(total[0].refused > 1_000 && total[2].refused > 1_000, "{total:?}");
+    assert!(
+        total[0].refused > 1_000 && total[2].refused > 1_000,
+        "{total:?}"
+    );
     // With signing required no attacker was ever the peer; without signing, forged frames from
     // an attacker take the lock only where the rule allows (first sender, or a silent peer).
     assert_eq!(total[1].attacker_peer_steps, 0, "{:?}", total[1]);
