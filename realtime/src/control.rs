@@ -171,6 +171,10 @@ pub struct StatusSnapshot {
     pub polylines_received: u64,
     /// Id of the instruction being flown (0: none).
     pub instruction_id: u64,
+    /// The flight log stopped on a write error (disk full, device gone); set when it happens.
+    pub log_write_failed: bool,
+    /// The MAVLink link's counters (received, dropped by reason, refused senders, sent).
+    pub link: firmware_io::LinkStats,
 }
 
 impl StatusSnapshot {
@@ -194,8 +198,32 @@ impl StatusSnapshot {
             "budget_misses": self.budget_misses,
             "polylines_received": self.polylines_received,
             "instruction_id": self.instruction_id,
+            "log_write_failed": self.log_write_failed,
+            "link": link_json(&self.link),
         })
     }
+}
+
+/// The link counters of `status` and of the flight summary, by name.
+pub fn link_json(l: &firmware_io::LinkStats) -> serde_json::Value {
+    serde_json::json!({
+        "rx_bytes": l.rx_bytes,
+        "rx_frames": l.rx_frames,
+        "decoded": l.decoded,
+        "garbage_bytes": l.garbage_bytes,
+        "bad_crc": l.bad_crc,
+        "unknown_id": l.unknown_id,
+        "truncated_bytes": l.truncated_bytes,
+        "ignored_foreign": l.ignored_foreign,
+        "unsigned_rejected": l.unsigned_rejected,
+        "bad_signature": l.bad_signature,
+        "replayed": l.replayed,
+        "peer_refused": l.peer_refused,
+        "peer_moves": l.peer_moves,
+        "seq_lost": l.seq_lost,
+        "tx_frames": l.tx_frames,
+        "tx_dropped": l.tx_dropped,
+    })
 }
 
 /// Why the control interface failed.

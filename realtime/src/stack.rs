@@ -109,6 +109,8 @@ pub struct FlightSummary {
     /// Per-stage latency histograms (replan, tick, polyline arrival to use, link round trip,
     /// tick lateness where measured).
     pub latency: LatencyStats,
+    /// The flight log's write error, when it had one (the flight went on without the log).
+    pub log_error: Option<String>,
 }
 
 impl FlightSummary {
@@ -116,7 +118,7 @@ impl FlightSummary {
     pub fn report(&self) -> String {
         let c = &self.status.counters;
         format!(
-            "phase {} | offboard {:?} | failsafe {}\nticks {} replans {} accepted {} deadline misses {} failed {} references {} failsafe events {}\nsetpoints sent {} commands sent {}\n{}",
+            "phase {} | offboard {:?} | failsafe {}\nticks {} replans {} accepted {} deadline misses {} failed {} references {} failsafe events {}\nsetpoints sent {} commands sent {}\n{}\n{}{}",
             self.status.phase.name(),
             self.status.offboard,
             self.status.failsafe.name(),
@@ -129,9 +131,36 @@ impl FlightSummary {
             c.failsafe_events,
             self.status.setpoints_sent,
             self.status.commands_sent,
+            link_line(&self.status.link),
+            self.log_error
+                .as_ref()
+                .map_or(String::new(), |e| format!("flight log: FAILED: {e}\n")),
             self.latency.table()
         )
     }
+}
+
+/// One line of link counters for the summary: what came in, what was dropped and why.
+pub fn link_line(l: &LinkStats) -> String {
+    format!(
+        "link: {} frames in ({} decoded), dropped: {} bad CRC, {} garbage bytes, {} truncated bytes, \
+         {} unknown id, {} foreign ids, {} unsigned, {} bad signature, {} replayed, {} from refused \
+         senders ({} peer moves); {} frames out, {} not sent",
+        l.rx_frames,
+        l.decoded,
+        l.bad_crc,
+        l.garbage_bytes,
+        l.truncated_bytes,
+        l.unknown_id,
+        l.ignored_foreign,
+        l.unsigned_rejected,
+        l.bad_signature,
+        l.replayed,
+        l.peer_refused,
+        l.peer_moves,
+        l.tx_frames,
+        l.tx_dropped
+    )
 }
 
 /// The executive with either backend (the ablation differs in the planner only).
@@ -573,6 +602,7 @@ impl Stack {
         FlightSummary {
             status: self.status(),
             latency: self.latency,
+            log_error: None,
         }
     }
 

@@ -33,6 +33,8 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Fly scenarios against the built-in simulated PX4 over loopback MAVLink and write a report.
+    /// Exits 1 when a scenario flown with the planner fails or one cannot be flown (with
+    /// --no-planner alone: when any fails).
     ///
     /// With no arguments it flies the default scenario (scenarios/pass_unseen_sign.toml):
     /// take-off, follow the imagined path around an obstacle the camera never saw, land.
@@ -333,6 +335,15 @@ fn cmd_sim(a: SimArgs) -> Result<()> {
         }
         println!("report: {}", out_dir.display());
     }
+    // Exit 1 when a scenario could not be flown or failed with the planner; the ablation's
+    // failures (--compare) are its result, not an error. --no-planner alone: any failure.
+    let failed = all
+        .iter()
+        .filter(|r| !r.success && (r.planner || a.no_planner))
+        .count();
+    if errors > 0 || failed > 0 {
+        bail!("{failed} scenario(s) failed and {errors} could not be flown");
+    }
     Ok(())
 }
 
@@ -539,6 +550,9 @@ fn cmd_fly(config: PathBuf, scenario: Option<PathBuf>) -> Result<()> {
     }
     let summary = realtime::fly::run(&cfg, opts)?;
     println!("{}", summary.report());
+    if let Some(e) = &summary.log_error {
+        bail!("the flight log failed during the flight: {e}");
+    }
     Ok(())
 }
 

@@ -28,7 +28,7 @@ use realtime::config::Config;
 use realtime::mission::{MissionParams, Phase};
 use realtime::stack::{Stack, StackOptions};
 use realtime::ulog::logger::{FlightLogger, LogSink, LoggerConfig};
-use realtime::ulog::{LogLevel, Record};
+use realtime::ulog::Record;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -541,13 +541,10 @@ impl SimRun {
         drop(imagination);
         let sim_time_s = trace.t_s.last().copied().unwrap_or(0.0);
         let summary = stack.finish();
-        if let Some((logger, sink)) = log {
+        if let Some((logger, _sink)) = log {
             let end = clock.now_ns() / 1000;
-            let lines = summary.latency.log_lines();
-            for line in &lines {
-                sink.log(LogLevel::Info, end, line);
-            }
-            logger.finish(end, &lines)?;
+            // The latency lines close the log once (the logger writes them after the queue).
+            logger.finish(end, &summary.latency.log_lines())?;
         }
         let goal = scn.goal_enu_m();
         // metrics over the Follow part of the flight (take-off and landing are PX4's)

@@ -52,6 +52,7 @@ pub(super) fn link_thread(
             offboard: Some(offboard.phase()),
             armed: vs.armed(),
             landed: vs.landed == LandedState::OnGround,
+            stats: *link.stats(),
         });
         let out = sh.loop_out.read().map(|s| s.value);
         let mut health = Health::Boot;

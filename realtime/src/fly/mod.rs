@@ -188,6 +188,8 @@ struct LinkView {
     offboard: Option<firmware_io::Phase>,
     armed: bool,
     landed: bool,
+    /// The link's counters, for `status`.
+    stats: firmware_io::LinkStats,
 }
 
 /// What the loop publishes each tick.
@@ -387,6 +389,8 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
             budget_misses: c.deadline_misses,
             polylines_received: c.references,
             instruction_id: sh.instruction_id.load(Ordering::Acquire),
+            log_write_failed: p.sink.as_ref().is_some_and(|s| s.write_failed()),
+            link: view.stats,
         });
         last_out = Some(out);
         latency.record_ns(Stage::Tick, sh.clock.now_ns().saturating_sub(wake));
@@ -634,15 +638,23 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     status.commands_sent = link_res.commands_sent;
     status.link = link_res.link;
     status.mapping = map_stats;
-    let summary = FlightSummary { status, latency };
+    let mut summary = FlightSummary {
+        status,
+        latency,
+        log_error: None,
+    };
     // The caller prints the summary (once); the scheduling warnings belong to this run.
     for w in &loop_res.sched_warnings {
         println!("warning: {w}");
     }
     if let Some(l) = logger {
         // The latency lines close the log once, written by the logger after the queue drained.
+        // A write error was reported when it happened; it is kept in the summary, which is
+        // not lost with the log.
         let end = us(clock.now_ns());
-        l.finish(end, &summary.latency.log_lines())?;
+        if let Err(e) = l.finish(end, &summary.latency.log_lines()) {
+            summary.log_error = Some(e.to_string());
+        }
     }
     Ok(summary)
 }

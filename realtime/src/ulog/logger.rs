@@ -138,6 +138,7 @@ pub enum LogError {
 pub struct LogSink {
     q: Arc<ArrayQueue<Record>>,
     dropped: Arc<AtomicU64>,
+    write_failed: Arc<AtomicBool>,
 }
 
 impl LogSink {
@@ -147,6 +148,7 @@ impl LogSink {
         LogSink {
             q: Arc::new(ArrayQueue::new(capacity.max(1))),
             dropped: Arc::new(AtomicU64::new(0)),
+            write_failed: Arc::new(AtomicBool::new(false)),
         }
     }
 
@@ -169,6 +171,13 @@ impl LogSink {
     /// Records dropped so far because the queue was full.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Whether the logger thread stopped on a write error (disk full, device gone): set the
+    /// moment it happens, so the flight loop can show it in `status` while the vehicle flies.
+    /// From then on records are dropped and counted.
+    pub fn write_failed(&self) -> bool {
+        self.write_failed.load(Ordering::Acquire)
     }
 
     /// Records waiting.
@@ -238,7 +247,20 @@ impl FlightLogger {
         let interval = cfg.flush_interval_ns.max(1_000_000);
         let thread = std::thread::Builder::new()
             .name("logger".into())
-            .spawn(move || run(writer, tsink, tstop, interval).map_err(werr(&tpath)))
+            .spawn(move || {
+                let flag = tsink.write_failed.clone();
+                let r = run(writer, tsink, tstop, interval);
+                if let Err(e) = &r {
+                    // Reported now, not after landing: the flight goes on without a log.
+                    flag.store(true, Ordering::Release);
+                    tracing::warn!(
+                        "flight log {}: write failed: {e}; the flight goes on, the records from \
+                         now on are dropped (status: log_write_failed)",
+                        tpath.display()
+                    );
+                }
+                r.map_err(werr(&tpath))
+            })
             .map_err(|e| LogError::Thread {
                 path: path.clone(),
                 what: e.to_string(),
