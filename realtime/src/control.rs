@@ -173,6 +173,10 @@ pub struct StatusSnapshot {
     pub instruction_id: u64,
     /// The flight log stopped on a write error (disk full, device gone); set when it happens.
     pub log_write_failed: bool,
+    /// No inference worker takes instructions (`[inference] enabled = false`, or references from
+    /// a scenario): `instruct` is refused with an error instead of answering ok and dropping
+    /// the text.
+    pub imagination_off: bool,
     /// The MAVLink link's counters (received, dropped by reason, refused senders, sent).
     pub link: firmware_io::LinkStats,
 }
@@ -199,6 +203,7 @@ impl StatusSnapshot {
             "polylines_received": self.polylines_received,
             "instruction_id": self.instruction_id,
             "log_write_failed": self.log_write_failed,
+            "imagination": !self.imagination_off,
             "link": link_json(&self.link),
         })
     }
@@ -350,6 +355,16 @@ impl Handler {
                 let text = text.trim().to_string();
                 if text.is_empty() {
                     return Response::err("instruct: text is empty");
+                }
+                if self
+                    .status
+                    .read()
+                    .is_some_and(|st| st.value.imagination_off)
+                {
+                    return Response::err(
+                        "instruct: this fly has no inference worker ([inference] enabled = false, \
+                         or the reference comes from --scenario); the instruction was not taken",
+                    );
                 }
                 if text.len() > MAX_INSTRUCTION_BYTES {
                     return Response::err(format!(
@@ -931,6 +946,24 @@ mod tests {
         let flood = [age(100, 100), age(249, 249), age(10, 10), age(0, 0)];
         assert_eq!(admit(&flood, G), Admission::Busy);
         assert_eq!(admit(&[], G), Admission::Busy);
+    }
+
+    #[test]
+    fn instruct_without_an_inference_worker_is_an_error() {
+        let status = Arc::new(LatestSlot::new(StatusSnapshot::default()));
+        status.publish(StatusSnapshot {
+            imagination_off: true,
+            ..StatusSnapshot::default()
+        });
+        let (h, inbox) = Handler::new(status, 4);
+        let r = h.handle_line(r#"{"cmd":"instruct","text":"go"}"#);
+        assert!(!r.ok, "{r:?}");
+        assert!(r.error.unwrap().contains("no inference worker"));
+        assert_eq!(inbox.try_recv(), None, "nothing queued");
+        assert!(
+            h.handle_line(r#"{"cmd":"land"}"#).ok,
+            "land is still served"
+        );
     }
 
     #[test]

@@ -390,6 +390,7 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
             polylines_received: c.references,
             instruction_id: sh.instruction_id.load(Ordering::Acquire),
             log_write_failed: p.sink.as_ref().is_some_and(|s| s.write_failed()),
+            imagination_off: sh.instruct_tx.is_none(),
             link: view.stats,
         });
         last_out = Some(out);
