@@ -1,6 +1,7 @@
 //! The simulated PX4 on real wires, against an independent MAVLink implementation (pymavlink)
-//! acting as the offboard computer: UDP (PX4 SITL convention, ephemeral ports) and a socat pty
-//! pair (the serial path). Also: malformed bytes on the wire are counted and dropped.
+//! acting as the offboard computer: UDP (PX4 SITL convention, ephemeral ports) and a pty pair
+//! (the serial path). Also: malformed bytes on the wire are counted and dropped, and a full
+//! serial device never gets part of a frame.
 
 #[path = "../../tests/src/oracle.rs"]
 mod oracle;
@@ -31,27 +32,37 @@ const OF_LOSS_T_S: f64 = 1.0;
 /// setpoints while streaming is reported (`max_sp_gap_s`) and checked against COM_OF_LOSS_T, so
 /// a starved client is told apart from a simulator that leaves OFFBOARD too early.
 const CLIENT: &str = r#"
-import json, os, sys, threading, time
+import json, os, sys, threading, time, tty
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 
 class PtyLink(mavutil.mavfile):
-    def __init__(self, path):
-        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    """The master side of a pty pair whose slave the simulated PX4 opens as its serial device."""
+    def __init__(self):
+        fd, self.slave_fd = os.openpty()
+        tty.setraw(self.slave_fd)  # the line discipline the simulated PX4 reads through: raw
+        os.set_blocking(fd, False)
+        path = os.ttyname(self.slave_fd)
         mavutil.mavfile.__init__(self, fd, path, source_system=255, source_component=190)
+        print("PTY " + path, flush=True)
     def recv(self, n=None):
         try:
             return os.read(self.fd, n or 4096)
         except (BlockingIOError, OSError):
             return b""
     def write(self, buf):
-        os.write(self.fd, buf)
+        buf = memoryview(bytes(buf))
+        while buf:
+            try:
+                buf = buf[os.write(self.fd, buf):]
+            except BlockingIOError:
+                time.sleep(0.001)
 
 kind, addr = sys.argv[1], sys.argv[2]
 if kind == "udp":
     m = mavutil.mavlink_connection("udpin:" + addr, source_system=255, source_component=190)
 else:
-    m = PtyLink(addr)
+    m = PtyLink()
 clock = time.monotonic
 send_lock = threading.Lock()  # pymavlink's encoder (sequence number, signing) is not thread-safe
 res = {}
@@ -144,7 +155,8 @@ while clock() - t_stop < 4.0:
 res["failsafe_seen_s"] = clock() - t_stop
 res["mode_after_stop"] = state["mode"]
 res["armed_after_stop"] = state["armed"]
-print(json.dumps(res))
+print(json.dumps(res), flush=True)
+sys.stdin.read()  # keep the link (the pty's master) open until the test has stopped the simulator
 "#;
 
 /// The simulated PX4 in real time on `transport`, with COM_OF_LOSS_T = [`OF_LOSS_T_S`].
@@ -157,22 +169,77 @@ fn realtime_config(transport: Transport) -> RealtimeConfig {
     cfg
 }
 
-fn run_client(py: &Path, kind: &str, addr: &str) -> serde_json::Value {
+/// The client, started; its stdout piped (the pty's path, then the JSON line). It keeps its
+/// end of the link open until its stdin is closed ([`end_client`]).
+struct Client {
+    child: std::process::Child,
+    stdin: Option<std::process::ChildStdin>,
+    stdout: std::io::BufReader<std::process::ChildStdout>,
+    _dir: tempfile::TempDir,
+}
+
+impl Drop for Client {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start_client(py: &Path, kind: &str, addr: &str) -> Client {
     let dir = tempfile::tempdir().unwrap();
     let script = dir.path().join("client.py");
     std::fs::write(&script, CLIENT).unwrap();
-    let out = Command::new(py)
+    let mut child = Command::new(py)
         .arg(&script)
         .arg(kind)
         .arg(addr)
         .env("MAVLINK20", "1")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
-        .output()
+        .spawn()
         .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "client failed: {text}");
-    let line = text.lines().last().unwrap_or("");
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("client output {text:?}: {e}"))
+    let stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    Client {
+        stdin: child.stdin.take(),
+        child,
+        stdout,
+        _dir: dir,
+    }
+}
+
+/// The slave path of the pty pair the client made (its first line, `PTY <path>`).
+fn client_pty_path(client: &mut Client) -> PathBuf {
+    use std::io::BufRead;
+    let mut line = String::new();
+    client.stdout.read_line(&mut line).unwrap();
+    let path = line.trim_end().strip_prefix("PTY ");
+    PathBuf::from(path.unwrap_or_else(|| panic!("client's first line {line:?}, want PTY <path>")))
+}
+
+/// The client's result (its JSON line); the client still holds its end of the link.
+fn client_result(client: &mut Client) -> serde_json::Value {
+    use std::io::BufRead;
+    let mut text = String::new();
+    loop {
+        let mut line = String::new();
+        if client.stdout.read_line(&mut line).unwrap() == 0 {
+            let status = client.child.wait().unwrap();
+            panic!("client ended ({status}) without a result: {text:?}");
+        }
+        if line.starts_with('{') {
+            return serde_json::from_str(line.trim_end())
+                .unwrap_or_else(|e| panic!("client output {line:?}: {e}"));
+        }
+        text.push_str(&line);
+    }
+}
+
+/// Lets the client close its end of the link and exit (call after the simulator has stopped).
+fn end_client(mut client: Client) {
+    drop(client.stdin.take());
+    let status = client.child.wait().unwrap();
+    assert!(status.success(), "client exited with {status}");
 }
 
 fn check_flight(res: &serde_json::Value, status: &hil::px4sim::mavlink_peer::RealtimeStatus) {
@@ -234,6 +301,8 @@ fn check_flight(res: &serde_json::Value, status: &hil::px4sim::mavlink_peer::Rea
 /// 3.6 to 11.9), 2-core Intel Xeon KVM VM, 2026-12-18: 20 of 20 passed, the client's largest
 /// setpoint gap 0.105 s over all 40 flights of both tests (COM_OF_LOSS_T is 1 s). The client
 /// of before (send, parse, sleep in one loop) passed 10 of 10 here too but failed once in CI.
+/// Again in the 20 whole-binary runs recorded at the pty test (same machine and load, same
+/// day): 20 of 20, largest setpoint gap 0.050 s.
 #[test]
 fn udp_handshake_takeoff_and_failsafe_with_pymavlink() {
     let Some(py) = oracle::python() else { return };
@@ -249,9 +318,57 @@ fn udp_handshake_takeoff_and_failsafe_with_pymavlink() {
         remote,
     }))
     .unwrap();
-    let res = run_client(&py, "udp", &format!("127.0.0.1:{client_port}"));
+    let mut client = start_client(&py, "udp", &format!("127.0.0.1:{client_port}"));
+    let res = client_result(&mut client);
     let status = handle.status();
     let stats = handle.stop().unwrap();
+    end_client(client);
+    assert!(stats.rx_setpoints > 100);
+    check_flight(&res, &status);
+}
+
+/// The serial path: the client makes a pty pair (`os.openpty`, raw), keeps the master and names
+/// the slave, which the simulated PX4 opens as its serial device, read/write, non-blocking.
+///
+/// Robust to a loaded machine, 2-core Intel Xeon KVM VM, 2026-12-18, two busy loops on both
+/// cores (`for i in 1 2; do (while :; do :; done) & done`, load average 3.8 to 7.0): this test
+/// alone (`-- pty_handshake`) 20 of 20 passed, then the whole binary as CI runs it
+/// (`--test-threads=2`) 20 of 20; the client's largest setpoint gap 0.040 s alone, 0.050 s
+/// over the 40 flights of the whole-binary runs (COM_OF_LOSS_T is 1 s). An earlier round of
+/// the same: 20 of 20 and 10 of 10.
+///
+/// Before, the pair was socat's (`pty,raw,echo=0` on both ends, the client on the second
+/// slave), and under the same load the test failed 10 of 20 (reproduced here: 7 of 16 runs
+/// of the whole binary; alone it passed 10 of 10): OFFBOARD rejected after the prestream,
+/// OFFBOARD left while streaming, no take-off, the failsafe seen late, with the client's own
+/// setpoint gap under 0.13 s. Timing the simulator's loop showed why. It never paused between
+/// ticks (no gap over 50 ms; a non-blocking read of the pty took up to 0.54 s), but the
+/// setpoints reached it in bursts, up to 5.2 s (225 setpoints) apart, and for those same seconds every write of the simulator to its pty
+/// failed with "would block" (746 in a row): socat, one process that relays both directions
+/// with blocking writes, passed nothing either way, so a full or slow direction stalled the
+/// other, which a serial line never does. A real PX4 fed the bytes that late would leave
+/// OFFBOARD too; the fault was the relay, not the failsafe. So the client now holds the
+/// master of a pty pair itself: one tty between the two ends, no relay. (A try at this before,
+/// with the simulator of before, failed its one loaded run with no take-off; not seen here.)
+///
+/// Two defects of the simulator turned up on the way, both fixed in `mavlink_peer`: a frame
+/// the full pty took only in part was cut (`write_all` gave up on "would block"; the client
+/// counted BAD_DATA), and received bytes were stamped with the simulated time of the tick
+/// before the read, older by however long the read took (one took 0.54 s), so a setpoint gap
+/// could look longer than it was. Now frames go out whole or not at all, and the simulated
+/// clock is brought up to the wall clock right after the read, before the bytes are handled
+/// (as PX4 stamps reception on its own clock). These two alone did not make the socat version
+/// pass (1 of 6 loaded whole-binary runs failed, OFFBOARD rejected).
+#[test]
+fn pty_handshake_takeoff_and_failsafe_with_pymavlink() {
+    let Some(py) = oracle::python() else { return };
+    let mut client = start_client(&py, "pty", "-");
+    let path = client_pty_path(&mut client);
+    let handle = spawn_realtime(realtime_config(Transport::Serial { path })).unwrap();
+    let res = client_result(&mut client);
+    let status = handle.status();
+    let stats = handle.stop().unwrap();
+    end_client(client);
     assert!(stats.rx_setpoints > 100);
     check_flight(&res, &status);
 }
@@ -264,49 +381,73 @@ impl Drop for Socat {
     }
 }
 
-fn pty_pair(dir: &Path) -> Option<(Socat, PathBuf, PathBuf)> {
-    let (a, b) = (dir.join("px4"), dir.join("stack"));
-    let child = Command::new("socat")
-        .arg(format!("pty,raw,echo=0,link={}", a.display()))
-        .arg(format!("pty,raw,echo=0,link={}", b.display()))
-        .stderr(Stdio::null())
-        .spawn();
-    let Ok(child) = child else {
-        return oracle::missing("socat (Debian package socat)");
-    };
-    let guard = Socat(child);
+/// A full serial device (nobody reads the other end of the pty pair): the messages that do not
+/// fit are dropped whole and counted, and once the peer reads, everything that was sent arrives
+/// and decodes without one error. (A frame the device takes only in part, which a real pty does
+/// now and then, is covered by the unit test of `mavlink_peer`'s `StreamTx`.)
+#[test]
+fn a_full_serial_device_gets_whole_frames_only() {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    if !oracle::socat() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("px4"), dir.path().join("stack"));
+    let _socat = Socat(
+        Command::new("socat")
+            .arg(format!("pty,raw,echo=0,link={}", a.display()))
+            .arg(format!("pty,raw,echo=0,link={}", b.display()))
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
     let t0 = Instant::now();
     while !(a.exists() && b.exists()) {
-        assert!(
-            t0.elapsed() < Duration::from_secs(5),
-            "socat did not create the ptys"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(5), "no ptys from socat");
         std::thread::sleep(Duration::from_millis(20));
     }
-    Some((guard, a, b))
-}
-
-/// Not yet robust to a loaded machine (open). In the same 20 runs under two busy loops as the
-/// UDP test it failed 10 times (the client of before: 7 of 10): OFFBOARD rejected after the
-/// 1.5 s prestream (6), OFFBOARD left while streaming (1), no take-off (2), the failsafe seen
-/// late (1), while the client's own setpoint gap stayed under 0.11 s. A diagnostic that sampled
-/// the simulated PX4's status every 1 ms saw its serial thread stand still for 1.07-1.26 s and
-/// setpoints arrive with gaps up to 3.4 s: the bytes wait on the pty path (socat relay, tty
-/// flip buffers), not in the client. A variant in which the client holds a pty's master itself
-/// (no socat; tried, not kept) failed its one loaded run too (no take-off).
-#[test]
-fn pty_handshake_takeoff_and_failsafe_with_pymavlink() {
-    let Some(py) = oracle::python() else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let Some((_socat, a, b)) = pty_pair(dir.path()) else {
-        return;
-    };
-    let handle = spawn_realtime(realtime_config(Transport::Serial { path: a })).unwrap();
-    let res = run_client(&py, "pty", &b.display().to_string());
-    let status = handle.status();
-    let stats = handle.stop().unwrap();
-    assert!(stats.rx_setpoints > 100);
-    check_flight(&res, &status);
+    // The reading end is open, but read only once the simulated PX4's device is full.
+    let mut peer = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(0o4000 | 0o400) // O_NONBLOCK | O_NOCTTY
+        .open(&b)
+        .unwrap();
+    let mut link = SimPx4Link::serial(SimPx4Core::new(SimPx4Config::default()), &a).unwrap();
+    let mut sent = 0;
+    for _ in 0..2000 {
+        link.step(0.1);
+        sent += link.flush_outgoing().unwrap();
+        if link.tx_wire_dropped() > 200 {
+            break;
+        }
+    }
+    assert!(link.tx_wire_dropped() > 200, "the device never filled up");
+    // Drain: read everything, letting the link finish a frame it had started.
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; 4096];
+    let mut quiet_since = Instant::now();
+    while quiet_since.elapsed() < Duration::from_millis(500) {
+        sent += link.flush_outgoing().unwrap();
+        match peer.read(&mut buf) {
+            Ok(n) if n > 0 => {
+                bytes.extend_from_slice(&buf[..n]);
+                quiet_since = Instant::now();
+            }
+            _ => std::thread::sleep(Duration::from_millis(2)),
+        }
+    }
+    let mut r = mavlink::MavlinkReader::new(&bytes[..]);
+    let mut frames = 0;
+    loop {
+        match r.read_any_message::<MavMessage>() {
+            Ok(_) => frames += 1,
+            Err(mavlink::error::MessageReadError::Io(_)) => break,
+            Err(e) => panic!("frame {frames} of {sent}: {e} (a cut frame)"),
+        }
+    }
+    assert_eq!(frames, sent, "every frame sent arrived whole");
 }
 
 #[test]

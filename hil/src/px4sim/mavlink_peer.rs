@@ -11,7 +11,10 @@
 //!
 //! UDP follows PX4 SITL's Onboard link: we bind 127.0.0.1:14580 and send to 127.0.0.1:14540
 //! (both configurable). A pty/serial path is opened read/write, non-blocking; a real serial port
-//! must already be configured (baud, raw) — a socat pty pair is raw by construction.
+//! must already be configured (baud, raw) — a socat pty pair is raw by construction. On such a
+//! byte stream a frame goes out whole or not at all (a full device: the message is dropped, as
+//! PX4 drops one that does not fit its TX buffer). In real time, received bytes are stamped
+//! with the simulated clock brought up to the wall clock right after the read.
 //! Malformed input is counted and dropped, never fatal.
 
 use super::core::{SimPx4Config, SimPx4Core, SimPx4Stats};
@@ -145,6 +148,7 @@ pub struct SimPx4Link {
     reader: MavlinkReader<Feed>,
     seq: u8,
     tx: Vec<u8>,
+    serial_tx: StreamTx,
     rx: Vec<u8>,
     max_feed_bytes: usize,
 }
@@ -211,6 +215,7 @@ impl SimPx4Link {
             reader: MavlinkReader::new(Feed::default()),
             seq: 0,
             tx: Vec::with_capacity(4096),
+            serial_tx: StreamTx::default(),
             rx: vec![0; 65_536],
             max_feed_bytes: 1 << 20,
         }
@@ -222,6 +227,13 @@ impl SimPx4Link {
             Io::Udp { sock, .. } => sock.local_addr().ok(),
             Io::Serial { .. } => None,
         }
+    }
+
+    /// Whole messages left unsent because the serial device's output buffer was full (PX4's
+    /// mavlink module drops a message that does not fit its TX buffer, never part of a frame).
+    /// Always 0 on UDP.
+    pub fn tx_wire_dropped(&self) -> u64 {
+        self.serial_tx.dropped
     }
 
     /// The core (vehicle state, stats).
@@ -263,23 +275,29 @@ impl SimPx4Link {
             self.core.config().component_id,
         );
         let msgs: Vec<MavMessage> = self.core.due_messages(now).collect();
+        if let Io::Serial { file, .. } = &mut self.io {
+            self.serial_tx.resume(file)?;
+        }
         let mut sent = 0;
         for msg in msgs.iter().filter(|m| keep(m)) {
             self.tx.clear();
             encode_frame(&mut self.tx, sys, comp, self.seq, msg);
             self.seq = self.seq.wrapping_add(1);
-            let r = match &mut self.io {
-                Io::Udp { sock, remote } => sock.send_to(&self.tx, *remote).map(|_| ()),
-                Io::Serial { file, .. } => file.write_all(&self.tx),
-            };
-            match r {
-                Ok(()) => sent += 1,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::WouldBlock | ErrorKind::ConnectionRefused
-                    ) => {}
-                Err(e) => return Err(LinkError::Send(e)),
+            match &mut self.io {
+                Io::Udp { sock, remote } => match sock.send_to(&self.tx, *remote) {
+                    Ok(_) => sent += 1,
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            ErrorKind::WouldBlock | ErrorKind::ConnectionRefused
+                        ) => {}
+                    Err(e) => return Err(LinkError::Send(e)),
+                },
+                Io::Serial { file, .. } => {
+                    if self.serial_tx.send(file, &self.tx)? {
+                        sent += 1;
+                    }
+                }
             }
         }
         Ok(sent)
@@ -291,6 +309,14 @@ impl SimPx4Link {
     /// # Errors
     /// [`LinkError::Recv`] on a transport error other than "would block" / "refused".
     pub fn poll_incoming(&mut self) -> Result<usize, LinkError> {
+        self.read_incoming()?;
+        let now = self.core.time_s();
+        Ok(self.handle_incoming(now))
+    }
+
+    /// Reads everything available on the wire into the decoder's buffer, handling nothing.
+    /// Non-blocking.
+    fn read_incoming(&mut self) -> Result<(), LinkError> {
         loop {
             let r = match &mut self.io {
                 Io::Udp { sock, .. } => sock.recv_from(&mut self.rx).map(|(n, _)| n),
@@ -324,7 +350,12 @@ impl SimPx4Link {
                 }
             }
         }
-        let now = self.core.time_s();
+        Ok(())
+    }
+
+    /// Decodes what [`read_incoming`](Self::read_incoming) buffered and hands it to the core as
+    /// arrived at `now` (simulated clock); returns the number of messages handled.
+    fn handle_incoming(&mut self, now: f64) -> usize {
         let mut handled = 0;
         loop {
             match self.reader.read_any_message::<MavMessage>() {
@@ -336,7 +367,7 @@ impl SimPx4Link {
                 Err(_) => self.core.count_decode_error(),
             }
         }
-        Ok(handled)
+        handled
     }
 
     /// Drops every message that is due instead of sending it (a blackholed link, for fault
@@ -376,6 +407,7 @@ impl SimPx4Link {
         let fresh = Self::serial(SimPx4Core::new(self.core.config().clone()), &path)?;
         self.io = fresh.io;
         self.reader.get_mut().bytes.clear();
+        self.serial_tx.pending.clear();
         Ok(true)
     }
 
@@ -494,6 +526,60 @@ fn snapshot(link: &SimPx4Link) -> RealtimeStatus {
     }
 }
 
+/// The sending side of a byte-stream link (serial/pty) on a non-blocking device: a frame goes
+/// out whole or not at all. A message that finds the device full (it takes no byte), or still
+/// holding back the tail of an earlier frame, is dropped whole and counted, as PX4's mavlink
+/// module drops a message that does not fit its TX buffer; the tail of a frame the device took
+/// only in part is kept and goes out first on the next flush. (Before, `write_all` gave up on
+/// "would block" in the middle of a frame, and the peer got a cut frame.)
+#[derive(Debug, Default)]
+struct StreamTx {
+    /// The unsent tail of a frame the device took only in part.
+    pending: Vec<u8>,
+    /// Messages dropped whole because the device was full.
+    dropped: u64,
+}
+
+impl StreamTx {
+    /// Writes what is left of a frame begun earlier, as far as the device takes it now.
+    fn resume<W: Write>(&mut self, w: &mut W) -> Result<(), LinkError> {
+        let done = write_some(w, &self.pending)?;
+        self.pending.drain(..done);
+        Ok(())
+    }
+
+    /// Sends `frame`: `true` when it went out (at least its first byte; the rest follows on
+    /// [`resume`](Self::resume)), `false` when it was dropped whole.
+    fn send<W: Write>(&mut self, w: &mut W, frame: &[u8]) -> Result<bool, LinkError> {
+        if !self.pending.is_empty() {
+            self.dropped += 1;
+            return Ok(false);
+        }
+        let done = write_some(w, frame)?;
+        if done == 0 && !frame.is_empty() {
+            self.dropped += 1;
+            return Ok(false);
+        }
+        self.pending.extend_from_slice(&frame[done..]);
+        Ok(true)
+    }
+}
+
+/// Writes as much of `buf` as a non-blocking `w` takes now; returns how much that was.
+fn write_some<W: Write>(w: &mut W, buf: &[u8]) -> Result<usize, LinkError> {
+    let mut done = 0;
+    while done < buf.len() {
+        match w.write(&buf[done..]) {
+            Ok(0) => break,
+            Ok(n) => done += n,
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+            Err(e) => return Err(LinkError::Send(e)),
+        }
+    }
+    Ok(done)
+}
+
 /// Opens the transport and runs the simulated PX4 in a thread, paced by the wall clock.
 ///
 /// # Errors
@@ -516,12 +602,18 @@ pub fn spawn_realtime(cfg: RealtimeConfig) -> Result<RealtimeHandle, LinkError> 
             let start = Instant::now();
             let mut next = start;
             while !stop2.load(Ordering::SeqCst) {
-                link.poll_incoming()?;
+                // Read first, then bring the simulated clock up to the wall clock of that
+                // moment, then handle: what was read is stamped with the time it was in hand
+                // (as PX4 stamps reception on its own clock), never with the time of the tick
+                // before, which is older by however long the read or a descheduling took.
+                link.read_incoming()?;
                 let target = start.elapsed().as_secs_f64() * speed;
                 let dt = target - link.core().time_s();
                 if dt > 0.0 {
                     link.step(dt);
                 }
+                let now = link.core().time_s();
+                link.handle_incoming(now);
                 link.flush_outgoing()?;
                 if let Ok(mut s) = status2.lock() {
                     *s = snapshot(&link);
@@ -543,4 +635,67 @@ pub fn spawn_realtime(cfg: RealtimeConfig) -> Result<RealtimeHandle, LinkError> 
         join: Some(join),
         local_addr,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A non-blocking device that takes `room` more bytes, at most `chunk` a call.
+    struct Device {
+        got: Vec<u8>,
+        room: usize,
+        chunk: usize,
+    }
+
+    impl Write for Device {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            let n = buf.len().min(self.room).min(self.chunk);
+            if n == 0 {
+                return Err(ErrorKind::WouldBlock.into());
+            }
+            self.got.extend_from_slice(&buf[..n]);
+            self.room -= n;
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_full_device_gets_whole_frames_only() {
+        let frames: Vec<Vec<u8>> = (0..40u8).map(|i| vec![i; 10 + usize::from(i)]).collect();
+        for (room, chunk) in [(0, 7), (5, 3), (95, 1000), (333, 4), (10_000, 13)] {
+            let mut dev = Device {
+                got: Vec::new(),
+                room,
+                chunk,
+            };
+            let mut tx = StreamTx::default();
+            let mut want = Vec::new();
+            for (k, f) in frames.iter().enumerate() {
+                if k % 5 == 0 {
+                    tx.resume(&mut dev).unwrap();
+                    dev.room += 20; // the device drains a little now and then
+                }
+                if tx.send(&mut dev, f).unwrap() {
+                    want.extend_from_slice(f);
+                }
+            }
+            dev.room = usize::MAX;
+            tx.resume(&mut dev).unwrap();
+            assert!(tx.pending.is_empty());
+            assert_eq!(
+                dev.got, want,
+                "room {room}, chunk {chunk}: whole frames, in order"
+            );
+            let sent = frames.len() as u64 - tx.dropped;
+            assert!(
+                room >= 10_000 || tx.dropped > 0,
+                "room {room}: some were dropped"
+            );
+            assert!(room < 10_000 || sent == frames.len() as u64);
+        }
+    }
 }
