@@ -9,6 +9,11 @@
 //! - feasibility hinge on the *norms* of the derivative control points:
 //!   `sum max(0, |V_i|^2 / v_lim^2 - 1)^2 + sum max(0, |A_i|^2 / a_lim^2 - 1)^2`, dimensionless.
 //!   A norm limit, not a per-axis one (a per-axis limit lets |v| reach sqrt(3) v_max);
+//!   plus the same hinge on the vertical component alone, against a climb limit where
+//!   `V_i.z > 0` and a descent limit where `V_i.z < 0`:
+//!   `sum max(0, V_iz^2 / v_z^2 - 1)^2` with `v_z = v_up` or `v_down` (PX4 limits them
+//!   separately: `MPC_Z_VEL_MAX_UP` 3 m/s, `MPC_Z_VEL_MAX_DN` 1.5 m/s by default). The hinge is
+//!   zero around `V_iz = 0`, so the switch of limit there leaves it C1;
 //! - reference: `sum |Q_i - proj(Q_i)|^2`, the squared distance of each free control point to
 //!   the reference polyline (projection onto its segments). Its gradient is `2 (Q_i - proj)`
 //!   wherever the projection is unique (envelope theorem).
@@ -120,31 +125,63 @@ pub fn obstacle_cached<D: DistanceField + ?Sized>(
     w * cost
 }
 
-/// Feasibility hinge on velocity and acceleration control points (norm limits).
-pub fn feasibility(
-    q: &[Vec3],
-    dt_s: f64,
-    v_limit_mps: f64,
-    a_limit_mps2: f64,
-    w: f64,
-    grad: &mut [Vec3],
-) -> f64 {
+/// The limits the feasibility hinge aims at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Speed (norm of the velocity), m/s.
+    pub v_mps: f64,
+    /// Climb speed (ENU +z), m/s.
+    pub v_up_mps: f64,
+    /// Descent speed (ENU -z), m/s.
+    pub v_down_mps: f64,
+    /// Acceleration (norm), m/s^2.
+    pub a_mps2: f64,
+}
+
+/// `1 / v_up^2` and `1 / v_down^2`: the factors of the vertical hinge.
+#[inline(always)]
+fn vertical_inverses(l: &Limits) -> (f64, f64) {
+    (
+        1.0 / (l.v_up_mps * l.v_up_mps),
+        1.0 / (l.v_down_mps * l.v_down_mps),
+    )
+}
+
+/// The vertical hinge of one velocity `vz` (m/s): `(h, vz / v_z^2)` with
+/// `h = vz^2 / v_z^2 - 1`, the climb limit for `vz > 0` and the descent limit otherwise; the
+/// term is `h^2` where `h > 0` and its derivative `4 h vz / v_z^2`.
+#[inline(always)]
+fn vertical_hinge(vz: f64, inv_up2: f64, inv_down2: f64) -> (f64, f64) {
+    let inv = if vz > 0.0 { inv_up2 } else { inv_down2 };
+    (vz * vz * inv - 1.0, vz * inv)
+}
+
+/// Feasibility hinge on velocity and acceleration control points (norm limits, and the
+/// vertical climb/descent limits on the velocity's z).
+pub fn feasibility(q: &[Vec3], dt_s: f64, limits: &Limits, w: f64, grad: &mut [Vec3]) -> f64 {
     let mut cost = 0.0;
     let inv_dt = 1.0 / dt_s;
-    let inv_v2 = 1.0 / (v_limit_mps * v_limit_mps);
+    let inv_v2 = 1.0 / (limits.v_mps * limits.v_mps);
+    let (inv_up2, inv_down2) = vertical_inverses(limits);
     for i in 0..q.len().saturating_sub(1) {
         let v = (q[i + 1] - q[i]) * inv_dt;
         let h = v.norm_squared() * inv_v2 - 1.0;
+        let mut g = Vec3::zeros();
         if h > 0.0 {
             cost += h * h;
             // d(h^2)/dv = 2 h * 2 v / v_lim^2; dv/dQ_{i+1} = 1/dt, dv/dQ_i = -1/dt.
-            let g = v * (4.0 * h * inv_v2 * inv_dt * w);
-            grad[i + 1] += g;
-            grad[i] -= g;
+            g = v * (4.0 * h * inv_v2 * inv_dt * w);
         }
+        let (hz, dz) = vertical_hinge(v.z, inv_up2, inv_down2);
+        if hz > 0.0 {
+            cost += hz * hz;
+            g.z += 4.0 * hz * dz * inv_dt * w;
+        }
+        grad[i + 1] += g;
+        grad[i] -= g;
     }
     let inv_dt2 = inv_dt * inv_dt;
-    let inv_a2 = 1.0 / (a_limit_mps2 * a_limit_mps2);
+    let inv_a2 = 1.0 / (limits.a_mps2 * limits.a_mps2);
     for i in 0..q.len().saturating_sub(2) {
         let a = (q[i + 2] - q[i + 1] * 2.0 + q[i]) * inv_dt2;
         let h = a.norm_squared() * inv_a2 - 1.0;
@@ -187,8 +224,7 @@ pub fn smoothness_and_feasibility(
     form: Smoothness,
     w_smooth: f64,
     dt_s: f64,
-    v_limit_mps: f64,
-    a_limit_mps2: f64,
+    limits: &Limits,
     w_feasibility: f64,
     grad: &mut [Vec3],
     scratch: &mut [Vec3],
@@ -196,15 +232,17 @@ pub fn smoothness_and_feasibility(
     let n = q.len();
     if n < 2 || scratch.len() < 3 * n {
         return smoothness(q, form, w_smooth, grad)
-            + feasibility(q, dt_s, v_limit_mps, a_limit_mps2, w_feasibility, grad);
+            + feasibility(q, dt_s, limits, w_feasibility, grad);
     }
     let (g1, rest) = scratch.split_at_mut(n);
     let (g2, g3) = rest.split_at_mut(n);
     let (m1, m2, m3) = (n - 1, n.saturating_sub(2), n.saturating_sub(3));
     let inv_dt = 1.0 / dt_s;
     let inv_dt2 = inv_dt * inv_dt;
-    let inv_v2 = 1.0 / (v_limit_mps * v_limit_mps);
-    let inv_a2 = 1.0 / (a_limit_mps2 * a_limit_mps2);
+    let inv_v2 = 1.0 / (limits.v_mps * limits.v_mps);
+    let inv_a2 = 1.0 / (limits.a_mps2 * limits.a_mps2);
+    let (inv_up2, inv_down2) = vertical_inverses(limits);
+    let kz = 4.0 * inv_dt * w_feasibility;
     let (kv, ka) = (
         4.0 * inv_v2 * inv_dt * w_feasibility,
         4.0 * inv_a2 * inv_dt2 * w_feasibility,
@@ -223,6 +261,11 @@ pub fn smoothness_and_feasibility(
         } else {
             Vec3::zeros()
         };
+        let (hz, dz) = vertical_hinge(v.z, inv_up2, inv_down2);
+        if hz > 0.0 {
+            c_feas += hz * hz;
+            g1[i].z += kz * hz * dz;
+        }
         if i >= 1 {
             let j = i - 1;
             let d2 = d1 - d1_prev;
@@ -387,6 +430,15 @@ mod tests {
         }
     }
 
+    fn limits(v_mps: f64, v_up_mps: f64, v_down_mps: f64, a_mps2: f64) -> Limits {
+        Limits {
+            v_mps,
+            v_up_mps,
+            v_down_mps,
+            a_mps2,
+        }
+    }
+
     fn cps() -> Vec<Vec3> {
         (0..12)
             .map(|i| {
@@ -493,11 +545,14 @@ mod tests {
         let q = cps();
         let n = q.len();
         for form in [Smoothness::Jerk, Smoothness::Acceleration] {
-            // Tight limits (hinges active) and loose ones (inactive).
-            for (vl, al) in [(1.0, 1.5), (100.0, 100.0)] {
+            // Tight limits (hinges active, the vertical ones too) and loose ones (inactive).
+            for l in [
+                limits(1.0, 0.1, 0.12, 1.5),
+                limits(100.0, 100.0, 100.0, 100.0),
+            ] {
                 let mut g_sep = vec![Vec3::zeros(); n];
                 let c_sep = smoothness(&q, form, 1.7, &mut g_sep)
-                    + feasibility(&q, 0.3, vl, al, 2.0, &mut g_sep);
+                    + feasibility(&q, 0.3, &l, 2.0, &mut g_sep);
                 let mut g_fused = vec![Vec3::zeros(); n];
                 let mut scratch = vec![Vec3::new(9.0, 9.0, 9.0); 3 * n];
                 let c_fused = smoothness_and_feasibility(
@@ -505,8 +560,7 @@ mod tests {
                     form,
                     1.7,
                     0.3,
-                    vl,
-                    al,
+                    &l,
                     2.0,
                     &mut g_fused,
                     &mut scratch,
@@ -529,8 +583,7 @@ mod tests {
                     Smoothness::Jerk,
                     1.0,
                     0.3,
-                    1.0,
-                    1.5,
+                    &limits(1.0, 0.1, 0.12, 1.5),
                     2.0,
                     g,
                     &mut scratch,
@@ -545,10 +598,43 @@ mod tests {
     fn feasibility_gradient() {
         let q = cps();
         // Limits low enough that both hinges are active somewhere.
-        check(&mut |q, g| feasibility(q, 0.3, 1.0, 1.5, 2.0, g), &q, 1e-5);
+        let l = limits(1.0, 100.0, 100.0, 1.5);
+        check(&mut |q, g| feasibility(q, 0.3, &l, 2.0, g), &q, 1e-5);
         let mut g = vec![Vec3::zeros(); q.len()];
-        assert!(feasibility(&q, 0.3, 100.0, 100.0, 2.0, &mut g) == 0.0);
+        let loose = limits(100.0, 100.0, 100.0, 100.0);
+        assert!(feasibility(&q, 0.3, &loose, 2.0, &mut g) == 0.0);
         assert!(g.iter().all(|x| x.norm() == 0.0));
+    }
+
+    #[test]
+    fn vertical_hinge_takes_the_climb_and_descent_limits_apart() {
+        // A steep descent, 0.5 m down per 0.3 s knot span (1.67 m/s), 0.3 m east.
+        let down: Vec<Vec3> = (0..12)
+            .map(|i| {
+                let x = i as f64 * 0.3;
+                Vec3::new(x, 0.05 * (2.0 * x).sin(), 6.0 - 0.5 * i as f64)
+            })
+            .collect();
+        let up: Vec<Vec3> = down.iter().map(|p| Vec3::new(p.x, p.y, -p.z)).collect();
+        // Only the descent limit (1.5 m/s) is below the vertical speed: active on the way
+        // down, zero on the mirrored way up (climb limit 3 m/s).
+        let l = limits(100.0, 3.0, 1.5, 100.0);
+        let mut g = vec![Vec3::zeros(); down.len()];
+        assert_eq!(feasibility(&up, 0.3, &l, 2.0, &mut g), 0.0);
+        assert!(g.iter().all(|x| x.norm() == 0.0));
+        let n = check(&mut |q, g| feasibility(q, 0.3, &l, 2.0, g), &down, 1e-5);
+        assert_eq!(n, down.len() * 3);
+        // A step against its gradient slows the descent: an earlier point down, a later one up.
+        let mut g = vec![Vec3::zeros(); down.len()];
+        assert!(feasibility(&down, 0.3, &l, 2.0, &mut g) > 0.0);
+        assert!(g[0].z > 0.0 && g[down.len() - 1].z < 0.0, "{g:?}");
+        // The climb limit binds the mirrored path the same way.
+        let tight_up = limits(100.0, 1.5, 3.0, 100.0);
+        check(
+            &mut |q, g| feasibility(q, 0.3, &tight_up, 2.0, g),
+            &up,
+            1e-5,
+        );
     }
 
     #[test]

@@ -5,8 +5,8 @@
 //! The first three control points are fixed by the start state (p, v, a) and the last three by
 //! the local goal at rest, so every plan starts where the vehicle is and ends stopped at a point of
 //! the reference (a safe end should the next replan never come). The free control points minimise
-//! the cost of [`crate::cost`]. When the result exceeds v_max/a_max the knot span is scaled by the
-//! violation ratio (Fast-Planner's time re-allocation: the shape is kept, the time is stretched),
+//! the cost of [`crate::cost`]. When the result exceeds v_max/a_max, or the climb or descent
+//! limit (PX4 clamps vertical speed separately), the knot span is scaled by the violation ratio (Fast-Planner's time re-allocation: the shape is kept, the time is stretched),
 //! the start points are refitted to the new span and the optimisation resumes warm. When the
 //! result violates d_min the obstacle weight is raised and the optimisation resumes.
 //!
@@ -151,8 +151,12 @@ impl<D: DistanceField + ?Sized> Objective for Problem<'_, D> {
             p.smoothness,
             p.w_smooth,
             self.dt_s,
-            p.v_max_mps * FEASIBILITY_MARGIN,
-            p.a_max_mps2 * FEASIBILITY_MARGIN,
+            &cost::Limits {
+                v_mps: p.v_max_mps * FEASIBILITY_MARGIN,
+                v_up_mps: p.v_max_up_mps * FEASIBILITY_MARGIN,
+                v_down_mps: p.v_max_down_mps * FEASIBILITY_MARGIN,
+                a_mps2: p.a_max_mps2 * FEASIBILITY_MARGIN,
+            },
             p.w_feasibility,
             self.grad,
             self.diff_scratch,
@@ -365,7 +369,8 @@ impl Planner {
         let mut collision_retries = 0;
         let mut expired = false;
         let mut last_clearance;
-        // (max |v|, max |a|) of the current control points, when computed since they changed.
+        // (max |v|, (max climb, max descent), max |a|) of the current control points, when
+        // computed since they changed.
         let mut last_dynamics;
         let mut optimize = true;
         loop {
@@ -403,8 +408,12 @@ impl Planner {
             }
             let (_, a_bound) = validate::dynamic_bounds(&self.q[..n], dt_s);
             let v_seen = validate::max_speed(&self.q[..n], dt_s);
-            last_dynamics = Some((v_seen, a_bound));
-            let ratio = (v_seen / p.v_max_mps).max((a_bound / p.a_max_mps2).sqrt());
+            let (up, down) = validate::max_vertical_speeds(&self.q[..n], dt_s);
+            last_dynamics = Some((v_seen, (up, down), a_bound));
+            let ratio = (v_seen / p.v_max_mps)
+                .max(up / p.v_max_up_mps)
+                .max(down / p.v_max_down_mps)
+                .max((a_bound / p.a_max_mps2).sqrt());
             if ratio > 1.0 && !optimize {
                 // The stretched spline alone is still infeasible (the fixed start state
                 // deforms its first segments): re-optimise at this knot span, then check again.
@@ -447,9 +456,10 @@ impl Planner {
         }
 
         // Final figures and outcome.
-        let (v_seen, a_bound) = last_dynamics.unwrap_or_else(|| {
+        let (v_seen, (up, down), a_bound) = last_dynamics.unwrap_or_else(|| {
             (
                 validate::max_speed(&self.q[..n], dt_s),
+                validate::max_vertical_speeds(&self.q[..n], dt_s),
                 validate::dynamic_bounds(&self.q[..n], dt_s).1,
             )
         });
@@ -468,10 +478,15 @@ impl Planner {
         };
         stats.min_clearance_m = clear;
         stats.max_speed_mps = v_seen;
+        stats.max_climb_mps = up;
+        stats.max_descent_mps = down;
         stats.max_accel_mps2 = a_bound;
         stats.control_points = n as u32;
-        stats.feasible =
-            v_seen <= p.v_max_mps * (1.0 + 1e-9) && a_bound <= p.a_max_mps2 * (1.0 + 1e-9);
+        let within = |seen: f64, limit: f64| seen <= limit * (1.0 + 1e-9);
+        stats.feasible = within(v_seen, p.v_max_mps)
+            && within(up, p.v_max_up_mps)
+            && within(down, p.v_max_down_mps)
+            && within(a_bound, p.a_max_mps2);
         stats.collision_free = clear >= p.d_min_m - p.clearance_tolerance_m;
         if let Some(t) = Trajectory::from_control_points(&self.q[..n], dt_s) {
             self.trajectory = t;

@@ -68,13 +68,17 @@ pub struct PlanStats {
     pub min_clearance_m: f64,
     /// Largest |v| along the trajectory (16 samples per knot span), m/s.
     pub max_speed_mps: f64,
+    /// Largest climb speed (ENU +z, >= 0) along the trajectory (exact), m/s.
+    pub max_climb_mps: f64,
+    /// Largest descent speed (ENU -z, >= 0) along the trajectory (exact), m/s.
+    pub max_descent_mps: f64,
     /// Largest |a| along the trajectory (exact: at the knots), m/s^2.
     pub max_accel_mps2: f64,
     /// Time re-allocations applied (knot span scalings).
     pub reallocations: u32,
     /// Control points of the result.
     pub control_points: u32,
-    /// Whether the result is within v_max/a_max.
+    /// Whether the result is within v_max (norm), the climb and descent limits and a_max.
     pub feasible: bool,
     /// Whether the result keeps d_min (minus the tolerance) everywhere.
     pub collision_free: bool,
@@ -90,7 +94,7 @@ pub struct PlanStats {
 pub enum PlanOutcome {
     /// Converged, feasible and collision-free.
     Ok(PlanStats),
-    /// Collision-free but not within v_max/a_max after the allowed re-allocations.
+    /// Collision-free but not within v_max/a_max (or the climb/descent limits) after the allowed re-allocations.
     Infeasible(PlanStats),
     /// The result violates the clearance d_min somewhere.
     Collision(PlanStats),

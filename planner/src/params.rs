@@ -22,11 +22,17 @@ pub enum Smoothness {
 }
 
 /// Parameters of one [`crate::Planner`]. `Default` is the standard forest problem
-/// (`data/bench/forest.json`): v_max 2 m/s, a_max 3 m/s^2, spacing 0.4 m, horizon 7 m, d_min 0.5 m.
+/// (`data/bench/forest.json`): v_max 2 m/s, a_max 3 m/s^2, spacing 0.4 m, horizon 7 m, d_min 0.5 m,
+/// with PX4's default vertical limits (climb 3 m/s, descent 1.5 m/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlannerParams {
     /// Speed limit (norm of the velocity), m/s.
     pub v_max_mps: f64,
+    /// Climb speed limit (ENU +z), m/s: PX4's `MPC_Z_VEL_MAX_UP` (3 m/s by default). The norm
+    /// limit `v_max_mps` holds as well, so a value above it only matters if `v_max_mps` is raised.
+    pub v_max_up_mps: f64,
+    /// Descent speed limit (ENU -z), m/s: PX4's `MPC_Z_VEL_MAX_DN` (1.5 m/s by default).
+    pub v_max_down_mps: f64,
     /// Acceleration limit (norm), m/s^2.
     pub a_max_mps2: f64,
     /// Arc length between consecutive control points of the initial fit, m.
@@ -73,6 +79,8 @@ impl Default for PlannerParams {
     fn default() -> Self {
         Self {
             v_max_mps: 2.0,
+            v_max_up_mps: 3.0,
+            v_max_down_mps: 1.5,
             a_max_mps2: 3.0,
             control_point_spacing_m: 0.4,
             horizon_m: 7.0,
@@ -136,7 +144,13 @@ impl PlannerParams {
     /// # Errors
     /// The first field outside its range, by name, unit and range.
     pub fn validate(&self) -> Result<(), ParamError> {
-        check("v_max_mps", self.v_max_mps, "m/s", 0.05, 50.0, "[0.05, 50]")?;
+        for (field, value) in [
+            ("v_max_mps", self.v_max_mps),
+            ("v_max_up_mps", self.v_max_up_mps),
+            ("v_max_down_mps", self.v_max_down_mps),
+        ] {
+            check(field, value, "m/s", 0.05, 50.0, "[0.05, 50]")?;
+        }
         check(
             "a_max_mps2",
             self.a_max_mps2,
@@ -259,6 +273,7 @@ mod tests {
         let p = PlannerParams::default();
         assert!(p.validate().is_ok());
         assert_eq!(p.v_max_mps, 2.0);
+        assert_eq!((p.v_max_up_mps, p.v_max_down_mps), (3.0, 1.5));
         assert_eq!(p.a_max_mps2, 3.0);
         assert_eq!(p.control_point_spacing_m, 0.4);
         assert_eq!(p.horizon_m, 7.0);
@@ -272,6 +287,16 @@ mod tests {
             ..PlannerParams::default()
         };
         assert_eq!(p.validate().unwrap_err().field, "a_max_mps2");
+        let p = PlannerParams {
+            v_max_down_mps: 0.0,
+            ..PlannerParams::default()
+        };
+        assert_eq!(p.validate().unwrap_err().field, "v_max_down_mps");
+        let p = PlannerParams {
+            v_max_up_mps: f64::INFINITY,
+            ..PlannerParams::default()
+        };
+        assert_eq!(p.validate().unwrap_err().field, "v_max_up_mps");
         let p = PlannerParams {
             max_control_points: 1000,
             ..PlannerParams::default()

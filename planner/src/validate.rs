@@ -4,6 +4,8 @@
 //! ## Tolerances
 //! - Speed: the largest velocity control-point norm, an *upper bound* of |v(t)| (convex hull of
 //!   the quadratic velocity spline), so "feasible" here is a guarantee, not a sample.
+//! - Vertical speed: the largest climb (`+z`) and descent (`-z`) speeds, exact (per segment
+//!   `v_z` is a quadratic in the segment parameter: its ends and its vertex).
 //! - Acceleration: exact — acceleration is piecewise linear, its norm peaks at the knots, where it
 //!   equals the acceleration control points.
 //! - Clearance: the field is sampled every `step_s` along the curve (0.02 s default, 4 cm at
@@ -52,6 +54,33 @@ pub fn max_speed(q: &[Vec3], dt_s: f64) -> f64 {
     }
     v_max = v_max.max(v2_max.sqrt() / dt_s);
     v_max
+}
+
+/// Largest climb and descent speeds over the spline, `(max v_z, max -v_z)`, both `>= 0`, m/s.
+/// Exact: per segment `v_z(u) dt = b0 + b1 u + b2 u^2` (the z of [`max_speed`]'s polynomial)
+/// is extreme at `u = 0`, `u = 1` or its vertex.
+pub fn max_vertical_speeds(q: &[Vec3], dt_s: f64) -> (f64, f64) {
+    if q.len() < 4 {
+        return (0.0, 0.0);
+    }
+    let (mut hi, mut lo) = (0.0f64, 0.0f64);
+    for w in q.windows(4) {
+        let b0 = (w[2].z - w[0].z) * 0.5;
+        let b1 = w[0].z - 2.0 * w[1].z + w[2].z;
+        let b2 = (w[3].z - w[0].z + 3.0 * (w[1].z - w[2].z)) * 0.5;
+        let end = b0 + b1 + b2;
+        hi = hi.max(b0).max(end);
+        lo = lo.min(b0).min(end);
+        if b2 != 0.0 {
+            let u = -b1 / (2.0 * b2);
+            if u > 0.0 && u < 1.0 {
+                let vertex = b0 + (b1 + b2 * u) * u;
+                hi = hi.max(vertex);
+                lo = lo.min(vertex);
+            }
+        }
+    }
+    (hi / dt_s, -lo / dt_s)
 }
 
 /// Largest |V_i| and |A_i| over the derivative control points (m/s, m/s^2).
@@ -190,6 +219,41 @@ mod tests {
                 "seed {seed}: {fast} vs {brute}"
             );
         }
+    }
+
+    #[test]
+    fn vertical_speeds_are_the_extremes_of_dense_sampling() {
+        for seed in 0..20 {
+            let f = f64::from(seed);
+            let q: Vec<Vec3> = (0..14)
+                .map(|i| {
+                    let x = i as f64;
+                    Vec3::new(x * 0.4, 0.0, (x * (0.4 + 0.07 * f)).sin() * (1.0 + 0.3 * f))
+                })
+                .collect();
+            let dt = 0.25;
+            let (mut up, mut down) = (0.0f64, 0.0f64);
+            let mut t = 0.0;
+            while t <= bspline::duration_s(q.len(), dt) {
+                let vz = bspline::evaluate(&q, dt, t).v.z;
+                up = up.max(vz);
+                down = down.max(-vz);
+                t += 1e-4;
+            }
+            let (u, d) = max_vertical_speeds(&q, dt);
+            // Exact, and dense sampling can only fall short of it (by O(step^2)).
+            assert!(
+                u >= up - 1e-12 && u - up < 1e-4,
+                "seed {seed}: up {u} vs {up}"
+            );
+            assert!(
+                d >= down - 1e-12 && d - down < 1e-4,
+                "seed {seed}: down {d} vs {down}"
+            );
+        }
+        // A level spline neither climbs nor descends.
+        let level: Vec<Vec3> = (0..8).map(|i| Vec3::new(i as f64, 1.0, 2.0)).collect();
+        assert_eq!(max_vertical_speeds(&level, 0.3), (0.0, 0.0));
     }
 
     #[test]
