@@ -13,11 +13,11 @@ use std::time::Instant;
 /// What can be benchmarked.
 pub const WHAT: &[&str] = &["replan", "esdf", "link", "loop", "inference", "all"];
 
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("fixtures")
-        .join(name)
+/// `<home>/fixtures/<name>` ([`realtime::paths::home_dir`]).
+fn fixture(name: &str) -> Result<PathBuf, String> {
+    realtime::paths::home_dir("fixtures")
+        .map(|d| d.join(name))
+        .map_err(|e| e.to_string())
 }
 
 fn us_since(t: Instant) -> f64 {
@@ -30,7 +30,7 @@ fn us_since(t: Instant) -> f64 {
 /// # Errors
 /// The fixture is missing or the planner refuses it.
 pub fn bench_replan(n: usize) -> Result<Vec<Figure>, String> {
-    let text = std::fs::read_to_string(fixture("forest.json"))
+    let text = std::fs::read_to_string(fixture("forest.json")?)
         .map_err(|e| format!("fixtures/forest.json: {e}"))?;
     let mut b = planner::forest_bench::ForestBench::new(&text, planner::PlannerParams::default())
         .map_err(|e| e.to_string())?;
@@ -60,7 +60,7 @@ pub fn bench_replan(n: usize) -> Result<Vec<Figure>, String> {
 /// # Errors
 /// The fixture is missing or the map refuses its configuration.
 pub fn bench_esdf(n: usize) -> Result<Vec<Figure>, String> {
-    let text = std::fs::read_to_string(fixture("forest.json"))
+    let text = std::fs::read_to_string(fixture("forest.json")?)
         .map_err(|e| format!("fixtures/forest.json: {e}"))?;
     let (world, _) =
         planner::map::shapes::ShapeWorld::from_forest_json(&text).map_err(|e| e.to_string())?;
@@ -120,12 +120,13 @@ pub fn bench_link(n: usize) -> Result<Vec<Figure>, String> {
         &samples,
     )];
 
-    let shared = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data/tlog/px4_sitl_sih_offboard.tlog");
-    let (name, path) = if shared.is_file() {
-        ("PX4 SITL capture", shared)
-    } else {
-        ("ArduSub fixture", fixture("ardusub_log_tools_small.tlog"))
+    let shared = realtime::paths::data_dir()
+        .map(|d| d.join("tlog").join("px4_sitl_sih_offboard.tlog"))
+        .ok()
+        .filter(|p| p.is_file());
+    let (name, path) = match shared {
+        Some(p) => ("PX4 SITL capture", p),
+        None => ("ArduSub fixture", fixture("ardusub_log_tools_small.tlog")?),
     };
     let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     // strip the 8-byte tlog timestamps: the frames as they came off the wire
@@ -162,7 +163,10 @@ pub fn bench_link(n: usize) -> Result<Vec<Figure>, String> {
 pub fn bench_inference(n: usize) -> Result<Vec<Figure>, String> {
     use inference::pipeline::{ModelPaths, PipelineConfig};
     let rt = inference::runtime::init_runtime(None).map_err(|e| e.to_string())?;
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/test/bench");
+    let dir = realtime::paths::home_dir("models")
+        .map_err(|e| e.to_string())?
+        .join("test")
+        .join("bench");
     let paths = ModelPaths::in_dir(&dir);
     let r = inference::bench::bench_inference(&rt, &paths, PipelineConfig::bench(), n.max(3))
         .map_err(|e| e.to_string())?;

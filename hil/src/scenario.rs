@@ -453,11 +453,9 @@ pub fn load_suite(dir: &Path) -> Result<Vec<(PathBuf, Scenario)>, ScenarioError>
         .collect()
 }
 
-/// The built-in suite folder of the workspace this crate was built in.
+/// The built-in suite folder, `<home>/scenarios` ([`realtime::paths::home_dir_or_relative`]).
 pub fn builtin_suite_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("scenarios")
+    realtime::paths::home_dir_or_relative("scenarios")
 }
 
 #[cfg(test)]

@@ -200,8 +200,9 @@ pub fn scenario_of(t: &UavFlowTask, with_obstacle: bool) -> Scenario {
     }
 }
 
-/// `../shared/data/uavflow` beside the workspace, if present.
+/// `<data>/uavflow` ([`realtime::paths::data_dir`]: `IMAGINEUAV_DATA`, `<home>/data`,
+/// `<home>/../shared/data`), if it holds an `index.csv`.
 pub fn default_dir() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/uavflow");
+    let p = realtime::paths::data_dir().ok()?.join("uavflow");
     p.join("index.csv").is_file().then_some(p)
 }

@@ -9,8 +9,10 @@
 //! 1. the config key `inference.ort_dylib_path`,
 //! 2. the environment variable `ORT_DYLIB_PATH`,
 //! 3. the project venv: `.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*`,
-//!    searched from the current folder, from the executable's folder and from the source tree
-//!    this crate was built in, each and their parents.
+//!    searched in `IMAGINEUAV_HOME`, then from the current folder and from the executable's folder,
+//!    each and their parents (the executable's also as install prefixes:
+//!    `<prefix>/share/imagineuav/.venv`). Never the source tree it was built in: an installed
+//!    binary has none.
 //!
 //! When none is found, the error lists every place looked at.
 
@@ -47,7 +49,7 @@ impl fmt::Display for RuntimeError {
         match self {
             RuntimeError::NotFound { looked_in } => write!(
                 f,
-                "ONNX Runtime library not found; looked in: {}. Run scripts/setup (installs onnxruntime==1.31.1 into .venv), or set inference.ort_dylib_path or ORT_DYLIB_PATH",
+                "ONNX Runtime library not found; looked in: {}. Run scripts/setup (installs onnxruntime==1.31.1 into .venv), or set inference.ort_dylib_path, ORT_DYLIB_PATH or IMAGINEUAV_HOME (a home holding .venv)",
                 looked_in.join("; ")
             ),
             RuntimeError::Missing { from, path } => {
@@ -97,24 +99,27 @@ fn venv_candidates(root: &Path) -> Vec<PathBuf> {
     found
 }
 
+/// `IMAGINEUAV_HOME`, then the current folder and its parents, then the executable's folder and
+/// its parents, each parent also as an install prefix (`<prefix>/share/imagineuav`).
 fn search_roots() -> Vec<PathBuf> {
-    let mut starts = Vec::new();
-    if let Ok(cwd) = std::env::current_dir() {
-        starts.push(cwd);
-    }
-    if let Some(dir) = std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().map(Path::to_path_buf))
-    {
-        starts.push(dir);
-    }
-    starts.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")));
     let mut roots: Vec<PathBuf> = Vec::new();
-    for s in starts {
-        for a in s.ancestors() {
-            let a = a.to_path_buf();
-            if !roots.contains(&a) {
-                roots.push(a);
+    if let Some(home) = std::env::var_os("IMAGINEUAV_HOME").filter(|v| !v.is_empty()) {
+        roots.push(PathBuf::from(home));
+    }
+    let cwd = std::env::current_dir().ok();
+    let exe_dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf));
+    for (start, prefixes) in [(cwd, false), (exe_dir, true)] {
+        for a in start.iter().flat_map(|s| s.ancestors()) {
+            let share = a.join("share").join("imagineuav");
+            for r in [Some(a.to_path_buf()), prefixes.then_some(share)]
+                .into_iter()
+                .flatten()
+            {
+                if !roots.contains(&r) {
+                    roots.push(r);
+                }
             }
         }
     }

@@ -18,6 +18,7 @@ pub mod fly;
 pub mod mapping;
 pub mod mission;
 pub mod params;
+pub mod paths;
 pub mod preflight;
 pub mod reference;
 pub mod sched;

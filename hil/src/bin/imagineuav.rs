@@ -204,16 +204,12 @@ struct SimArgs {
 }
 
 fn workspace_path(p: &std::path::Path) -> PathBuf {
-    if p.exists() || p.is_absolute() {
-        return p.to_path_buf();
-    }
-    // relative paths also resolve against the source tree this binary was built from
-    let alt = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p);
-    if alt.exists() {
-        alt
-    } else {
+    // relative inputs also resolve below the home (IMAGINEUAV_HOME, a checkout, an install);
+    // when neither exists, say where we looked and let the open that follows name the file
+    realtime::paths::input(p).unwrap_or_else(|e| {
+        eprintln!("imagineuav: {e}");
         p.to_path_buf()
-    }
+    })
 }
 
 fn cmd_sim(a: SimArgs) -> Result<()> {
@@ -586,10 +582,10 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Px4Response { data } => cmd_px4_response(data),
         Command::Faults { logs } => {
-            let py = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+            let py = realtime::paths::python().inspect_err(|e| eprintln!("faults: {e}"));
             let opts = hil::faults::FaultOptions {
                 log_dir: Some(logs),
-                python: py.is_file().then_some(py),
+                python: py.ok(),
                 ..hil::faults::FaultOptions::default()
             };
             let results = hil::faults::run_fault_suite(&opts);

@@ -8,7 +8,7 @@
 //! worker runs in wall time beside the lockstep simulation, so when a polyline arrives (in
 //! simulated time) depends on the machine: flights with this source are not bit-reproducible.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -37,17 +37,6 @@ pub(crate) struct SimImagination {
     next_s: f64,
     heartbeat: Arc<AtomicU64>,
     pub(crate) submitted: u64,
-}
-
-/// `model_dir` as given, or relative to the workspace root.
-fn resolve(model_dir: &Path) -> PathBuf {
-    if model_dir.is_absolute() {
-        model_dir.to_path_buf()
-    } else {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("..")
-            .join(model_dir)
-    }
 }
 
 impl SimImagination {
@@ -81,7 +70,8 @@ impl SimImagination {
             cfg.extract.min_confidence = 0.0;
         }
         let rt = inference::runtime::init_runtime(None).map_err(|e| bad(e.to_string()))?;
-        let dir = resolve(model_dir);
+        // as given, from the current folder, or below the home (IMAGINEUAV_HOME, a checkout)
+        let dir = realtime::paths::input(model_dir).map_err(|e| bad(e.to_string()))?;
         let pipe = Pipeline::load(&rt, &ModelPaths::in_dir(&dir), cfg)
             .map_err(|e| bad(format!("imagination models {}: {e}", dir.display())))?;
         let sink = MailboxSink::new(mailbox, clock.clone());

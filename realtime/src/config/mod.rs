@@ -578,11 +578,14 @@ fn check_value(param: &Param, value: &toml::Value) -> Result<(), String> {
     }
 }
 
-/// The `configs/` folder of the workspace this crate was built in.
+/// The `configs/` folder of the home, resolved at run time ([`crate::paths`]: `IMAGINEUAV_HOME`,
+/// a checkout above the current folder or the executable, an install's `share/imagineuav`).
+///
+/// When no home is found this warns with every place tried and returns the relative `configs`,
+/// so that the load that follows names the file it could not read; [`crate::paths::home_dir`]
+/// gives the error itself.
 pub fn configs_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("configs")
+    crate::paths::home_dir_or_relative("configs")
 }
 
 #[cfg(test)]
