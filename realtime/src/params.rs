@@ -71,6 +71,8 @@ pub fn planner_params(cfg: &Config) -> PlannerParams {
     let d = PlannerParams::default();
     PlannerParams {
         v_max_mps: p.v_max_mps,
+        v_max_up_mps: p.v_max_up_mps,
+        v_max_down_mps: p.v_max_down_mps,
         a_max_mps2: p.a_max_mps2,
         control_point_spacing_m: p.control_point_spacing_m,
         horizon_m: p.horizon_m,
@@ -165,6 +167,10 @@ mod tests {
         pp.validate()
             .expect("planner params from sim.toml are valid");
         assert_eq!(pp.horizon_m, cfg.planner.horizon_m);
+        assert_eq!(
+            (pp.v_max_up_mps, pp.v_max_down_mps),
+            (cfg.planner.v_max_up_mps, cfg.planner.v_max_down_mps)
+        );
         let l = link_config(&cfg).expect("link");
         assert_eq!(l.url, cfg.link.url);
         l.validate().expect("valid link config");

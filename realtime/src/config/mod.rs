@@ -157,6 +157,12 @@ pub struct LoopSection {
 pub struct PlannerSection {
     /// Speed limit, m/s.
     pub v_max_mps: f64,
+    /// Climb speed limit (ENU +z), m/s (absent: [`DEFAULT_V_MAX_UP_MPS`]).
+    #[serde(default = "default_v_max_up_mps")]
+    pub v_max_up_mps: f64,
+    /// Descent speed limit (ENU -z), m/s (absent: [`DEFAULT_V_MAX_DOWN_MPS`]).
+    #[serde(default = "default_v_max_down_mps")]
+    pub v_max_down_mps: f64,
     /// Acceleration limit, m/s^2.
     pub a_max_mps2: f64,
     /// Control-point spacing, m.
@@ -177,6 +183,19 @@ pub struct PlannerSection {
     pub w_feasibility: f64,
     /// Reference weight.
     pub w_reference: f64,
+}
+
+/// `planner.v_max_up_mps` when absent: PX4's default `MPC_Z_VEL_MAX_UP`, m/s.
+pub const DEFAULT_V_MAX_UP_MPS: f64 = 3.0;
+/// `planner.v_max_down_mps` when absent: PX4's default `MPC_Z_VEL_MAX_DN`, m/s.
+pub const DEFAULT_V_MAX_DOWN_MPS: f64 = 1.5;
+
+fn default_v_max_up_mps() -> f64 {
+    DEFAULT_V_MAX_UP_MPS
+}
+
+fn default_v_max_down_mps() -> f64 {
+    DEFAULT_V_MAX_DOWN_MPS
 }
 
 /// `[map]`: the rolling local map.

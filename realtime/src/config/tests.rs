@@ -37,6 +37,38 @@ fn every_deployment_loads() {
 }
 
 #[test]
+fn vertical_limits_load_default_and_are_range_checked() {
+    // Every shipped deployment sets them to PX4's defaults.
+    for name in ["sim.toml", "px4_sitl.toml", "orin_nx.toml"] {
+        let cfg = Config::load(&configs_dir().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(cfg.planner.v_max_up_mps, 3.0, "{name}");
+        assert_eq!(cfg.planner.v_max_down_mps, 1.5, "{name}");
+    }
+    // Set: taken as written.
+    let text = set(&base(), "v_max_down_mps", Some("v_max_down_mps = 0.8"));
+    let cfg = Config::from_toml_str(&text, "t.toml").expect("0.8 m/s loads");
+    assert_eq!(cfg.planner.v_max_down_mps, 0.8);
+    // Absent (a file from before the keys): PX4's defaults.
+    let old = set(&set(&base(), "v_max_up_mps", None), "v_max_down_mps", None);
+    let cfg = Config::from_toml_str(&old, "old.toml").expect("a file without the keys loads");
+    assert_eq!(cfg.planner.v_max_up_mps, DEFAULT_V_MAX_UP_MPS);
+    assert_eq!(cfg.planner.v_max_down_mps, DEFAULT_V_MAX_DOWN_MPS);
+    // Out of range or of the wrong type: the error names the key, its unit and range.
+    for (key, line) in [
+        ("v_max_up_mps", "v_max_up_mps = 20.0"),
+        ("v_max_up_mps", "v_max_up_mps = 0.0"),
+        ("v_max_down_mps", "v_max_down_mps = -1.5"),
+        ("v_max_down_mps", "v_max_down_mps = 16"),
+        ("v_max_down_mps", "v_max_down_mps = \"slow\""),
+    ] {
+        let e = Config::from_toml_str(&set(&base(), key, Some(line)), "t.toml").expect_err(line);
+        assert_eq!(e.key, format!("planner.{key}"), "{line}: {e}");
+        let msg = e.to_string();
+        assert!(msg.contains("0.1 ..= 15 m/s"), "{line}: {msg}");
+    }
+}
+
+#[test]
 fn every_schema_key_is_in_the_sim_config_or_optional() {
     let table: toml::Table = base().parse().expect("toml");
     for p in SCHEMA {
