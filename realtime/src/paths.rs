@@ -94,6 +94,15 @@ fn is_install(dir: &Path) -> bool {
     dir.join("configs").is_dir()
 }
 
+/// One entry of `tried` for "below the home" when the home itself was not found: its places, and
+/// no second "set ..." (the outer error names [`HOME_VAR`] or its own variable).
+fn home_not_found(e: &NotFound) -> String {
+    format!(
+        "below the home, itself not found in: {}",
+        e.tried.join(", ")
+    )
+}
+
 impl Places {
     /// The places of this process: its environment, current folder and executable.
     pub fn of_process() -> Places {
@@ -233,7 +242,7 @@ impl Places {
                     tried.push(format!("{} ({why_not})", p.display()));
                 }
             }
-            Err(e) => tried.push(format!("below the home: {e}")),
+            Err(e) => tried.push(home_not_found(&e)),
         }
         Err(not_found(tried))
     }
@@ -257,7 +266,7 @@ impl Places {
                 }
                 tried.push(format!("{} (absent)", alt.display()));
             }
-            Err(e) => tried.push(format!("below the home: {e}")),
+            Err(e) => tried.push(home_not_found(&e)),
         }
         Err(NotFound {
             what: p.display().to_string(),
