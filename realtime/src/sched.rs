@@ -73,6 +73,51 @@ pub fn make_background(nice: i32) {
     }
 }
 
+/// Locks every page of the process into RAM, now and for what it maps later
+/// (`mlockall(MCL_CURRENT | MCL_FUTURE)`), so that the planner loop never waits for a page
+/// fault served from disk. `fly` calls it at start-up when `loop.realtime_priority > 0`.
+///
+/// # Errors
+/// The kernel refused: the text names the error, the process's `RLIMIT_MEMLOCK` and how to
+/// raise it (`LimitMEMLOCK=infinity` in the systemd unit, `ulimit -l unlimited`, or
+/// `CAP_IPC_LOCK`).
+pub fn lock_memory() -> Result<(), String> {
+    // SAFETY: mlockall takes two flag bits and no pointers; it changes only how this process's
+    // pages are kept in memory, never their contents or addresses.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(lock_refused(
+            &std::io::Error::last_os_error(),
+            memlock_limit(),
+        ))
+    }
+}
+
+/// The soft `RLIMIT_MEMLOCK` of this process, bytes (`None`: unlimited or unreadable).
+fn memlock_limit() -> Option<u64> {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes one `rlimit` into the valid, exclusively borrowed `lim`.
+    let rc = unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim) };
+    (rc == 0 && lim.rlim_cur != libc::RLIM_INFINITY).then_some(lim.rlim_cur)
+}
+
+fn lock_refused(err: &std::io::Error, limit_bytes: Option<u64>) -> String {
+    let limit = match limit_bytes {
+        Some(b) => format!("RLIMIT_MEMLOCK is {} KiB", b / 1024),
+        None => "RLIMIT_MEMLOCK is unlimited or unreadable".to_string(),
+    };
+    format!(
+        "mlockall(MCL_CURRENT | MCL_FUTURE) refused: {err}; {limit}: raise it \
+         (LimitMEMLOCK=infinity in the systemd unit, `ulimit -l unlimited` in a shell) \
+         or grant CAP_IPC_LOCK"
+    )
+}
+
 /// Number of cores this process may run on.
 pub fn available_cores() -> usize {
     core_affinity::get_core_ids().map_or(1, |ids| ids.len().max(1))
@@ -97,5 +142,23 @@ mod tests {
         .expect("thread");
         assert!(out.warnings.iter().any(|w| w.contains("core 9999")));
         assert!(available_cores() >= 1);
+    }
+
+    #[test]
+    fn a_refused_lock_names_the_limit_and_how_to_raise_it() {
+        let e = lock_refused(
+            &std::io::Error::from_raw_os_error(libc::ENOMEM),
+            Some(8 << 20),
+        );
+        for part in [
+            "mlockall",
+            "RLIMIT_MEMLOCK is 8192 KiB",
+            "LimitMEMLOCK",
+            "CAP_IPC_LOCK",
+        ] {
+            assert!(e.contains(part), "`{part}` missing from: {e}");
+        }
+        let e = lock_refused(&std::io::Error::from_raw_os_error(libc::EPERM), None);
+        assert!(e.contains("unlimited or unreadable"), "{e}");
     }
 }
