@@ -7,8 +7,9 @@ use std::path::Path;
 
 use divan::counter::{BytesCount, ItemsCount};
 use divan::Bencher;
-use firmware_io::bench_api::{bench_setpoint, decode_stream, encode_setpoints};
+use firmware_io::bench_api::{bench_setpoint, encode_setpoints};
 use firmware_io::codec::{Encoder, FrameParser};
+use firmware_io::telemetry::decode_stream;
 use firmware_io::tlog::{read_tlog, TlogItem, TlogReader};
 use firmware_io::{Link, LinkConfig, VehicleState};
 

@@ -1,53 +1,9 @@
-//! Entry points for throughput measurement (`benches/link.rs`, `imagineuav bench link`).
+//! Entry points for throughput measurement (`benches/link.rs`, `imagineuav bench link`), behind
+//! the feature `bench`. The decode side times [`crate::telemetry::decode_stream`].
 
-use crate::codec::{Encoder, FrameParser, Parsed};
+use crate::codec::Encoder;
 use crate::frames::Vec3;
 use crate::setpoint::Setpoint;
-use crate::state::VehicleState;
-use crate::telemetry::apply_message;
-
-/// What [`decode_stream`] saw.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct DecodeSummary {
-    /// Frames with a valid CRC.
-    pub frames: u64,
-    /// Frames applied to the state.
-    pub applied: u64,
-    /// Bytes or start bytes dropped.
-    pub skipped: u64,
-}
-
-/// Parses a raw MAVLink byte stream (concatenated frames, e.g. the payload of a UDP capture) with
-/// the link's parser and decodes every frame of `autopilot` = (sysid, compid) into `state`,
-/// exactly as [`crate::Link::poll`] does after receive.
-pub fn decode_stream(
-    bytes: &[u8],
-    parser: &mut FrameParser,
-    state: &mut VehicleState,
-    autopilot: (u8, u8),
-) -> DecodeSummary {
-    let mut s = DecodeSummary::default();
-    let mut off = 0;
-    while off < bytes.len() {
-        off += parser.push(&bytes[off..]);
-        while let Some(p) = parser.next_frame() {
-            match p {
-                Parsed::Frame(f) => {
-                    s.frames += 1;
-                    if (f.system_id(), f.component_id()) == autopilot {
-                        if let Ok(msg) = f.decode() {
-                            if apply_message(state, &msg, 0, 255) {
-                                s.applied += 1;
-                            }
-                        }
-                    }
-                }
-                Parsed::Skipped { .. } => s.skipped += 1,
-            }
-        }
-    }
-    s
-}
 
 /// The setpoint used by the encode benchmark (pos + vel + acc + yaw).
 pub fn bench_setpoint(i: u32) -> Setpoint {

@@ -20,6 +20,7 @@
 //! steady state.
 #![warn(missing_docs)]
 
+#[cfg(feature = "bench")]
 pub mod bench_api;
 pub mod codec;
 pub mod config;

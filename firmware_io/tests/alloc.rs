@@ -198,7 +198,7 @@ fn steady_state_link_allocates_nothing() {
     let mut parser = firmware_io::codec::FrameParser::new();
     let mut st = VehicleState::default();
     let (s, allocs) =
-        counted(|| firmware_io::bench_api::decode_stream(&stream, &mut parser, &mut st, (1, 1)));
+        counted(|| firmware_io::telemetry::decode_stream(&stream, &mut parser, &mut st, (1, 1)));
     assert_eq!(allocs, 0);
     assert_eq!(s.frames, 42_795);
 }

@@ -188,7 +188,7 @@ fn streaming_parser_agrees_with_tlog_reader_on_px4_capture() {
     }
     let mut parser = FrameParser::new();
     let mut state = VehicleState::default();
-    let s = firmware_io::bench_api::decode_stream(&stream, &mut parser, &mut state, (1, 1));
+    let s = firmware_io::telemetry::decode_stream(&stream, &mut parser, &mut state, (1, 1));
     assert_eq!(s.frames, 42_795);
     assert_eq!(s.skipped, 0);
     assert!(s.applied > 10_000);

@@ -105,8 +105,9 @@ pub fn bench_esdf(n: usize) -> Result<Vec<Figure>, String> {
 /// # Errors
 /// No capture could be read.
 pub fn bench_link(n: usize) -> Result<Vec<Figure>, String> {
-    use firmware_io::bench_api::{decode_stream, encode_setpoints};
+    use firmware_io::bench_api::encode_setpoints;
     use firmware_io::codec::{Encoder, FrameParser};
+    use firmware_io::telemetry::decode_stream;
     let mut enc = Encoder::new(1, 191, None);
     let mut samples = Vec::with_capacity(n);
     for _ in 0..n {

@@ -4,7 +4,7 @@
 //! (`models/test/bench/`, real compute) and on the small test models, then runs the divan benches
 //! of the pipeline, the bare `session.run` baseline and the extraction arithmetic.
 //!
-//! `cargo bench -p inference --bench pipeline`
+//! `cargo bench -p inference --features bench --bench pipeline`
 
 use std::path::Path;
 

@@ -12,12 +12,13 @@
 //! - [`extract`], [`polyline`]: windows, SE(3) composition, anchoring, validation;
 //! - [`frames`], [`recorded`]: frame sources and recorded imagination;
 //! - [`worker`]: the low-priority inference thread, newest-wins publication, watchdog;
-//! - [`bench`](mod@bench): per-stage timings and the overhead over bare `session.run`.
+//! - `bench` (feature `bench`): per-stage timings and the overhead over bare `session.run`.
 //!
 //! ## What this crate must never do
 //! Block the planner: it runs on the lowest-priority thread and publishes newest-wins.
 #![warn(missing_docs)]
 
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod config;
 pub mod contract;

@@ -364,6 +364,7 @@ fn nan_decoder_is_reported_as_the_decoders() {
     assert!(pipe.frames().iter().all(|v| v.is_nan()));
 }
 
+#[cfg(feature = "bench")]
 #[test]
 fn bench_models_satisfy_the_contract_and_the_bench_reports_every_stage() {
     use inference::bench::bench_inference;

@@ -2,7 +2,8 @@
 //! 20 x 20 x 5 m forest of `fixtures/forest.json`, a scaling curve over the map size, point
 //! insertion and the trilinear distance + gradient query.
 //!
-//! Run: `cargo bench -p planner --bench esdf` (one thread; divan reports median and mean).
+//! Run: `cargo bench -p planner --features bench --bench esdf` (one thread; divan reports
+//! median and mean).
 
 use divan::{black_box, Bencher};
 use planner::map::shapes::ShapeWorld;

@@ -3,8 +3,8 @@
 //! validation), the same against the exact primitives, one cost + gradient evaluation, and the
 //! scaling over the number of control points (10..80, same 7 m horizon, spacing 7 m / (n - 3)).
 //!
-//! Run: `cargo bench -p planner --bench replan` (divan: median and mean). For p99.9 run the
-//! example `replan_percentiles` (see docs/planner.md).
+//! Run: `cargo bench -p planner --features bench --bench replan` (divan: median and mean).
+//! For p99.9 run the example `replan_percentiles` (see docs/planner.md).
 
 use divan::{black_box, Bencher};
 use planner::forest_bench::ForestBench;

@@ -1,7 +1,8 @@
 //! Where a forest replan spends its work: L-BFGS iterations and evaluations, time
 //! re-allocations, and distance-field queries per replan (value only — detour guide, goal
 //! back-off, validation — and value + gradient — the obstacle term), counted by a wrapper
-//! around the ESDF. Usage: `cargo run --release -p planner --example replan_breakdown -- [N]`
+//! around the ESDF. Usage:
+//! `cargo run --release -p planner --features bench --example replan_breakdown -- [N]`
 //! (default 500 replans of `fixtures/forest.json`, starts varied as in `ForestBench::start_for`).
 use planner::forest_bench::ForestBench;
 use planner::{DistanceField, NoDeadline, PlanOutcome, PlannerParams, Vec3};

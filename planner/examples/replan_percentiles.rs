@@ -1,6 +1,7 @@
 //! Times N consecutive replans of the standard forest problem and prints percentiles
 //! (median, p90, p99, p99.9, max). Usage:
-//! `cargo run --release -p planner --example replan_percentiles -- [N] [path/to/forest.json]`
+//! `cargo run --release -p planner --features bench --example replan_percentiles --
+//! [N] [path/to/forest.json]`
 //! (defaults: 2000 runs, `fixtures/forest.json`). Pin it to one core with `taskset -c 0`.
 //!
 //! Two clocks: wall time (`Instant`) and the thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), which

@@ -4,7 +4,7 @@
 //! pole placed across the path; per category the share of tasks planned collision-free and
 //! feasible, and the nDTW of the flown path to the reference.
 //!
-//! Run: `cargo run --release -p planner --example uavflow [-- DATA_DIR]` (default
+//! Run: `cargo run --release -p planner --features bench --example uavflow [-- DATA_DIR]` (default
 //! `<workspace>/../shared/data/uavflow`). Skips with a message where the data is absent.
 //!
 //! Conventions:

@@ -81,6 +81,7 @@ pub mod map;
 
 pub mod bspline;
 pub mod cost;
+#[cfg(feature = "bench")]
 pub mod forest_bench;
 pub mod guide;
 pub mod lbfgs;

@@ -4,10 +4,7 @@
 mod common;
 
 use common::AnalyticForest;
-use planner::{
-    CountdownDeadline, NoDeadline, PlanOutcome, Planner, PlannerParams, StartState, Trajectory,
-    Vec3,
-};
+use planner::{NoDeadline, PlanOutcome, Planner, PlannerParams, StartState, Trajectory, Vec3};
 
 /// Largest |v| and |a| by dense sampling of the trajectory (independent of the planner's bound).
 fn sampled_limits(t: &Trajectory) -> (f64, f64) {
@@ -103,8 +100,10 @@ fn start_state_is_met_and_trajectory_ends_at_rest() {
     assert!(planner.progress_m().unwrap() > 0.0);
 }
 
+#[cfg(feature = "bench")] // the forest problem file
 #[test]
 fn deadline_mid_way_returns_best_iterate() {
+    use planner::CountdownDeadline;
     let f = common::forest();
     let mut planner = Planner::new(PlannerParams::default()).unwrap();
     // One check is spent on the zero-budget test, then 3 L-BFGS iterations.

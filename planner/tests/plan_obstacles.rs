@@ -3,9 +3,12 @@
 
 mod common;
 
-use common::{forest, Wall};
+#[cfg(feature = "bench")]
+use common::forest;
+use common::Wall;
 use planner::{NoDeadline, PlanOutcome, Planner, PlannerParams, StartState, Vec3};
 
+#[cfg(feature = "bench")]
 #[test]
 fn forest_single_replan_analytic() {
     let f = forest();

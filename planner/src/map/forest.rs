@@ -4,45 +4,18 @@
 use serde_json::Value;
 
 use super::grid::MapConfig;
-use super::shapes::{Primitive, ShapeWorld};
+use super::shapes::{Primitive, ShapeError, ShapeWorld};
 use crate::Vec3;
 
-/// Why a shape world or problem could not be built.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum ShapeError {
-    /// The text is not JSON.
-    #[error("forest problem is not valid JSON (line {line}, column {column}): {msg}")]
-    Json {
-        /// 1-based line of the syntax error.
-        line: usize,
-        /// 1-based column of the syntax error.
-        column: usize,
-        /// The parser's message.
-        msg: String,
-    },
-    /// A required key is absent.
-    #[error("forest problem: key `{key}` is missing")]
-    Missing {
-        /// Dotted path of the key.
-        key: String,
-    },
-    /// A key has the wrong type or an out-of-range value.
-    #[error("forest problem: key `{key}` {why}")]
-    BadValue {
-        /// Dotted path of the key.
-        key: String,
-        /// What is wrong.
-        why: &'static str,
-    },
-    /// A primitive is degenerate.
-    #[error("shape {index}: {why}")]
-    BadShape {
-        /// Index of the primitive.
-        index: usize,
-        /// What is wrong.
-        why: &'static str,
-    },
+impl ShapeWorld {
+    /// Parses the standard forest problem (`fixtures/forest.json`): its cylinders and ground
+    /// plane as a world, and the start state, reference, limits and planner settings.
+    ///
+    /// # Errors
+    /// [`ShapeError`] naming the key that is missing or invalid.
+    pub fn from_forest_json(text: &str) -> Result<(ShapeWorld, ForestProblem), ShapeError> {
+        parse(text)
+    }
 }
 
 /// The planning problem of `forest.json`, ENU metres.
@@ -150,7 +123,7 @@ fn vec3(v: &Value, path: &str) -> Result<Vec3, ShapeError> {
 }
 
 /// Parses `forest.json`; see [`ShapeWorld::from_forest_json`].
-pub(crate) fn parse(text: &str) -> Result<(ShapeWorld, ForestProblem), ShapeError> {
+fn parse(text: &str) -> Result<(ShapeWorld, ForestProblem), ShapeError> {
     let root: Value = serde_json::from_str(text).map_err(|e| ShapeError::Json {
         line: e.line(),
         column: e.column(),

@@ -8,8 +8,9 @@
 //! * [`octomap`] — a reader for OctoMap binary `.bt` files, and a way to load their occupied
 //!   voxels into a [`LocalMap`].
 //! * [`shapes`] — an obstacle world of primitives (boxes, vertical cylinders, spheres) with
-//!   exact distances, ray casts and sweep checks through parry3d, the standard forest problem,
-//!   and rasterisation into a [`LocalMap`].
+//!   exact distances, ray casts and sweep checks through parry3d, and rasterisation into a
+//!   [`LocalMap`]; with the feature `bench`, the standard forest problem read from its JSON
+//!   file (`ForestProblem`, `ShapeWorld::from_forest_json`).
 //!
 //! ## The distance field: definition
 //! With `d_occ(c)` the distance between the centre of cell `c` and the nearest occupied cell
@@ -68,10 +69,15 @@
 mod bvh;
 mod edt;
 mod esdf;
+#[cfg(feature = "bench")]
 mod forest;
 mod grid;
 pub mod octomap;
+mod primitive;
 pub mod shapes;
+
+#[cfg(feature = "bench")]
+pub use forest::ForestProblem;
 
 pub use grid::{
     LocalMap, MapConfig, MapError, MapFootprint, MAX_CELLS, MAX_CELLS_PER_AXIS, MAX_INFLATION_CELLS,

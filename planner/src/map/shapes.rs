@@ -14,7 +14,7 @@
 //! ## Ground plane
 //! When `ground_z_m` is `Some(g)`, the half-space `z < g` is an obstacle for every query:
 //! distance (`p.z - g`, gradient +z), ray casts, clearances, sweeps and rasterisation (cells
-//! whose centre lies below `g + inflation`). [`ShapeWorld::from_forest_json`] sets it from the
+//! whose centre lies below `g + inflation`). `ShapeWorld::from_forest_json` sets it from the
 //! problem's `map.ground_z`. Note that a window whose lowest cell centre lies above the ground
 //! (the forest map starts at z = 0) holds no ground cells: such an ESDF does not see the ground.
 //!
@@ -28,181 +28,56 @@
 //! and a tie in distance goes to the lowest primitive index (the ground before all). A query
 //! allocates nothing.
 //!
-//! Parry's cylinders are along their local y axis; vertical cylinders are built rotated by
-//! +90 deg about x so that the axis is ENU z.
+//! The primitives and their parry3d bodies are in `primitive.rs`; the forest problem's parser
+//! (`ShapeWorld::from_forest_json`, feature `bench`) in `forest.rs`.
 
-use parry3d::math::{Isometry, Point, Vector};
+use parry3d::math::{Isometry, Point};
 use parry3d::query::Ray;
-use parry3d::shape::{Ball, Cuboid, Cylinder, Segment, Shape};
+use parry3d::shape::Segment;
 
 use super::bvh::{box_box_distance, point_box_signed, ray_box_entry, Bvh};
 use super::grid::{LocalMap, OCCUPIED};
+use super::primitive::Body;
 use crate::{DistanceField, Vec3};
 
-pub use super::forest::{ForestProblem, ShapeError};
+pub use super::primitive::Primitive;
 
-/// One obstacle primitive, ENU metres.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Primitive {
-    /// An axis-aligned box between two corners.
-    Box {
-        /// Minimum corner (m).
-        min_enu_m: Vec3,
-        /// Maximum corner (m).
-        max_enu_m: Vec3,
+/// Why a shape world or problem could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ShapeError {
+    /// The text is not JSON.
+    #[error("forest problem is not valid JSON (line {line}, column {column}): {msg}")]
+    Json {
+        /// 1-based line of the syntax error.
+        line: usize,
+        /// 1-based column of the syntax error.
+        column: usize,
+        /// The parser's message.
+        msg: String,
     },
-    /// A vertical cylinder (axis along ENU z).
-    Cylinder {
-        /// Axis x (m).
-        x_m: f64,
-        /// Axis y (m).
-        y_m: f64,
-        /// Radius (m).
-        radius_m: f64,
-        /// Bottom face z (m).
-        z_min_m: f64,
-        /// Top face z (m).
-        z_max_m: f64,
+    /// A required key is absent.
+    #[error("forest problem: key `{key}` is missing")]
+    Missing {
+        /// Dotted path of the key.
+        key: String,
     },
-    /// A sphere.
-    Sphere {
-        /// Centre (m).
-        center_enu_m: Vec3,
-        /// Radius (m).
-        radius_m: f64,
+    /// A key has the wrong type or an out-of-range value.
+    #[error("forest problem: key `{key}` {why}")]
+    BadValue {
+        /// Dotted path of the key.
+        key: String,
+        /// What is wrong.
+        why: &'static str,
     },
-}
-
-impl Primitive {
-    /// Axis-aligned bounds (min, max) of the primitive (m).
-    pub fn aabb(&self) -> (Vec3, Vec3) {
-        match *self {
-            Primitive::Box {
-                min_enu_m,
-                max_enu_m,
-            } => (min_enu_m, max_enu_m),
-            Primitive::Cylinder {
-                x_m,
-                y_m,
-                radius_m,
-                z_min_m,
-                z_max_m,
-            } => (
-                Vec3::new(x_m - radius_m, y_m - radius_m, z_min_m),
-                Vec3::new(x_m + radius_m, y_m + radius_m, z_max_m),
-            ),
-            Primitive::Sphere {
-                center_enu_m,
-                radius_m,
-            } => {
-                let r = Vec3::repeat(radius_m);
-                (center_enu_m - r, center_enu_m + r)
-            }
-        }
-    }
-
-    fn validate(&self) -> Result<(), &'static str> {
-        let (lo, hi) = self.aabb();
-        if !(lo.iter().chain(hi.iter()).all(|v| v.is_finite())) {
-            return Err("non-finite coordinate");
-        }
-        let ok = match *self {
-            Primitive::Box {
-                min_enu_m,
-                max_enu_m,
-            } => (0..3).all(|a| max_enu_m[a] > min_enu_m[a]),
-            Primitive::Cylinder {
-                radius_m,
-                z_min_m,
-                z_max_m,
-                ..
-            } => radius_m > 0.0 && z_max_m > z_min_m,
-            Primitive::Sphere { radius_m, .. } => radius_m > 0.0,
-        };
-        if ok {
-            Ok(())
-        } else {
-            Err("empty extent (radius <= 0 or max <= min)")
-        }
-    }
-}
-
-#[derive(Debug, Clone)]
-enum Solid {
-    Cuboid(Cuboid),
-    Cylinder(Cylinder),
-    Ball(Ball),
-}
-
-impl Solid {
-    fn shape(&self) -> &dyn Shape {
-        match self {
-            Solid::Cuboid(s) => s,
-            Solid::Cylinder(s) => s,
-            Solid::Ball(s) => s,
-        }
-    }
-}
-
-#[derive(Debug, Clone)]
-struct Body {
-    solid: Solid,
-    iso: Isometry<f64>,
-    lo: Vec3,
-    hi: Vec3,
-}
-
-impl Body {
-    fn new(p: &Primitive) -> Body {
-        let (lo, hi) = p.aabb();
-        let (solid, iso) = match *p {
-            Primitive::Box { .. } => (
-                Solid::Cuboid(Cuboid::new((hi - lo) * 0.5)),
-                Isometry::translation(
-                    0.5 * (lo.x + hi.x),
-                    0.5 * (lo.y + hi.y),
-                    0.5 * (lo.z + hi.z),
-                ),
-            ),
-            Primitive::Cylinder {
-                x_m,
-                y_m,
-                radius_m,
-                z_min_m,
-                z_max_m,
-            } => (
-                Solid::Cylinder(Cylinder::new(0.5 * (z_max_m - z_min_m), radius_m)),
-                Isometry::new(
-                    Vector::new(x_m, y_m, 0.5 * (z_min_m + z_max_m)),
-                    Vector::x() * std::f64::consts::FRAC_PI_2,
-                ),
-            ),
-            Primitive::Sphere {
-                center_enu_m,
-                radius_m,
-            } => (
-                Solid::Ball(Ball::new(radius_m)),
-                Isometry::translation(center_enu_m.x, center_enu_m.y, center_enu_m.z),
-            ),
-        };
-        Body { solid, iso, lo, hi }
-    }
-
-    /// Signed distance (m) and gradient at `p`.
-    fn signed(&self, p: &Vec3) -> (f64, Vec3) {
-        let pt = Point::from(*p);
-        let proj = self.solid.shape().project_point(&self.iso, &pt, false);
-        let diff = p - proj.point.coords;
-        let d = diff.norm();
-        if d <= 1e-12 {
-            return (0.0, Vec3::zeros());
-        }
-        if proj.is_inside {
-            (-d, -diff / d)
-        } else {
-            (d, diff / d)
-        }
-    }
+    /// A primitive is degenerate.
+    #[error("shape {index}: {why}")]
+    BadShape {
+        /// Index of the primitive.
+        index: usize,
+        /// What is wrong.
+        why: &'static str,
+    },
 }
 
 /// An obstacle world of primitives and an optional ground plane.
@@ -242,15 +117,6 @@ impl ShapeWorld {
             ground_z_m,
             bvh,
         })
-    }
-
-    /// Parses the standard forest problem (`fixtures/forest.json`): its cylinders and ground
-    /// plane as a world, and the start state, reference, limits and planner settings.
-    ///
-    /// # Errors
-    /// [`ShapeError`] naming the key that is missing or invalid.
-    pub fn from_forest_json(text: &str) -> Result<(ShapeWorld, ForestProblem), ShapeError> {
-        super::forest::parse(text)
     }
 
     /// The primitives.

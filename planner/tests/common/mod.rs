@@ -88,42 +88,36 @@ pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn v3(v: &serde_json::Value) -> Vec3 {
-    Vec3::new(
-        v[0].as_f64().unwrap(),
-        v[1].as_f64().unwrap(),
-        v[2].as_f64().unwrap(),
-    )
-}
-
 /// `fixtures/forest.json` (a copy of `data/bench/forest.json`), parsed.
 pub fn forest_text() -> String {
     std::fs::read_to_string(workspace_root().join("fixtures/forest.json")).unwrap()
 }
 
+/// The forest problem through the planner's own parser (feature `bench`).
+#[cfg(feature = "bench")]
 pub fn forest() -> Forest {
-    let j: serde_json::Value = serde_json::from_str(&forest_text()).unwrap();
-    let cylinders = j["cylinders"]
-        .as_array()
-        .unwrap()
+    use planner::map::shapes::{Primitive, ShapeWorld};
+    let (world, problem) = ShapeWorld::from_forest_json(&forest_text()).unwrap();
+    let cylinders = world
+        .shapes()
         .iter()
-        .map(|c| Cylinder {
-            x: c["x"].as_f64().unwrap(),
-            y: c["y"].as_f64().unwrap(),
-            r: c["r"].as_f64().unwrap(),
+        .filter_map(|s| match *s {
+            Primitive::Cylinder {
+                x_m, y_m, radius_m, ..
+            } => Some(Cylinder {
+                x: x_m,
+                y: y_m,
+                r: radius_m,
+            }),
+            _ => None,
         })
         .collect();
     Forest {
         field: AnalyticForest {
             cylinders,
-            ground_z: j["map"]["ground_z"].as_f64(),
+            ground_z: world.ground_z_m(),
         },
-        start: v3(&j["start"]["p"]),
-        reference: j["reference_polyline"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(v3)
-            .collect(),
+        start: problem.start_p_enu_m,
+        reference: problem.reference_enu_m,
     }
 }
