@@ -9,11 +9,46 @@
 //! ramps the climb-speed limit from the value that gives zero thrust to MPC_TKO_SPEED over
 //! MPC_TKO_RAMP_T; AUTO_LAND descends at MPC_LAND_SPEED and disarms COM_DISARM_LAND after the
 //! landing is detected.
+//!
+//! [`CommanderParams::px4_sitl`] adds what the real PX4 SITL did in the flights of
+//! `shared/data/px4_sitl_fly` (see docs/px4sim.md, "Behaviours taken from real PX4 flights"):
+//! pre-arm checks failing for the first 3.6 s after boot, the offboard-loss failsafe going to
+//! AUTO_RTL ([`super::rtl`]) instead of holding, the mode falling back to the last mode the user
+//! selected after the landing disarm, and PX4's EVENTs ([`Px4Event`]) for take-off, landing,
+//! failsafe and RTL, queued for the MAVLink side ([`SimPx4::drain_events`]).
 
 use super::controller::{ControlInput, Controller, ControllerParams, CycleLimits, Setpoint};
 use super::dynamics::{Actuation, Quadrotor, RigidBodyState, VehicleParams};
+use super::events::Px4Event;
 use super::noise::{EstimateNoise, NoiseConfig};
+use super::rtl::{Rtl, RtlParams, RtlPhase};
 use nalgebra::Vector3;
+use std::collections::VecDeque;
+
+/// Capacity of the commander's event queue (drop-oldest when full).
+const EVENT_QUEUE: usize = 32;
+
+/// What the offboard-loss failsafe does (PX4's COM_OBL_RC_ACT, without RC).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OffboardLossAction {
+    /// Hold position in AUTO_LOITER (the sim's model before the real flights).
+    Hold,
+    /// AUTO_RTL: climb to the return altitude, fly home, land, disarm (the real PX4 SITL).
+    Rtl,
+}
+
+/// System state as in HEARTBEAT `system_status`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SystemStatus {
+    /// MAV_STATE_UNINIT (0): disarmed and the pre-arm checks do not pass.
+    Uninit,
+    /// MAV_STATE_STANDBY (3): disarmed, ready to arm.
+    Standby,
+    /// MAV_STATE_ACTIVE (4): armed.
+    Active,
+    /// MAV_STATE_CRITICAL (5): armed, in a failsafe.
+    Critical,
+}
 
 /// Commander parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,6 +65,36 @@ pub struct CommanderParams {
     pub disarm_land_s: f64,
     /// COM_DISARM_PRFLT: disarm when armed this long without taking off [s].
     pub disarm_preflight_s: f64,
+    /// What the offboard-loss failsafe does.
+    pub offboard_loss_action: OffboardLossAction,
+    /// AUTO_RTL parameters.
+    pub rtl: RtlParams,
+    /// Boot time after which the pre-arm checks pass [s] (`None`: ready at boot, and the status
+    /// is never UNINIT). With `Some`, arming before is TEMPORARILY_REJECTED, and the status is
+    /// UNINIT while disarmed and not ready (also in OFFBOARD without a setpoint stream).
+    pub preflight_ready_s: Option<f64>,
+    /// After the landing disarm, fall back to the mode the user selected last (PX4: OFFBOARD
+    /// after an RTL or LAND that ended an offboard flight) instead of AUTO_LOITER.
+    pub disarm_to_user_mode: bool,
+    /// Home altitude AMSL [m], for the RTL event (SIH's default location: 489.4 m).
+    pub home_amsl_m: f64,
+}
+
+impl CommanderParams {
+    /// What the real PX4 SITL did in the flights of `shared/data/px4_sitl_fly` (parameters from
+    /// their `px4.ulg`): pre-arm ready 3.6 s after boot ("Ready for takeoff!" at 3.592-3.808 s in
+    /// all four logs), offboard loss -> AUTO_RTL, OFFBOARD again after the landing disarm, the
+    /// landing detected 2 s after touchdown (1.7 s in nominal_pass_unseen_sign, 3.1 s in
+    /// sigint_midflight: `vehicle_local_position` at rest vs `vehicle_land_detected.landed`).
+    pub fn px4_sitl() -> Self {
+        Self {
+            land_detect_s: 2.0,
+            offboard_loss_action: OffboardLossAction::Rtl,
+            preflight_ready_s: Some(3.6),
+            disarm_to_user_mode: true,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for CommanderParams {
@@ -41,6 +106,11 @@ impl Default for CommanderParams {
             land_detect_s: 1.0,
             disarm_land_s: 2.0,
             disarm_preflight_s: 10.0,
+            offboard_loss_action: OffboardLossAction::Hold,
+            rtl: RtlParams::default(),
+            preflight_ready_s: None,
+            disarm_to_user_mode: false,
+            home_amsl_m: 489.4,
         }
     }
 }
@@ -54,6 +124,8 @@ pub enum NavMode {
     Offboard,
     /// AUTO_LAND: main mode 4, sub mode 6.
     AutoLand,
+    /// AUTO_RTL: main mode 4, sub mode 5 (84148224 in the real heartbeat).
+    AutoRtl,
 }
 
 impl NavMode {
@@ -63,6 +135,7 @@ impl NavMode {
             NavMode::AutoLoiter => 0x0304_0000,
             NavMode::Offboard => 0x0006_0000,
             NavMode::AutoLand => 0x0604_0000,
+            NavMode::AutoRtl => 0x0504_0000,
         }
     }
 }
@@ -169,6 +242,13 @@ pub struct SimPx4 {
     last_failsafe_s: Option<f64>,
     sp_interval_ema_s: Option<f64>,
     last_cmd: Actuation,
+    rtl: Option<Rtl>,
+    home: Vector3<f64>,
+    in_failsafe: bool,
+    user_mode: NavMode,
+    airborne: bool,
+    events: VecDeque<(f64, Px4Event)>,
+    events_dropped: u64,
 }
 
 impl SimPx4 {
@@ -206,6 +286,13 @@ impl SimPx4 {
             last_failsafe_s: None,
             sp_interval_ema_s: None,
             last_cmd: Actuation::off(),
+            rtl: None,
+            home: p0,
+            in_failsafe: false,
+            user_mode: NavMode::AutoLoiter,
+            airborne: false,
+            events: VecDeque::with_capacity(EVENT_QUEUE),
+            events_dropped: 0,
             cfg,
         }
     }
@@ -287,9 +374,75 @@ impl SimPx4 {
             (false, _) => LandedState::OnGround,
             (true, TakeoffState::Rampup) => LandedState::Takeoff,
             (true, TakeoffState::Flight) if self.mode == NavMode::AutoLand => LandedState::Landing,
+            (true, TakeoffState::Flight) if self.rtl_phase() == Some(RtlPhase::Land) => {
+                LandedState::Landing
+            }
             (true, TakeoffState::Flight) => LandedState::InAir,
             (true, _) => LandedState::OnGround,
         }
+    }
+
+    /// The phase of the return while in AUTO_RTL.
+    pub fn rtl_phase(&self) -> Option<RtlPhase> {
+        self.rtl
+            .as_ref()
+            .filter(|_| self.mode == NavMode::AutoRtl)
+            .map(Rtl::phase)
+    }
+
+    /// The return in progress (home, return height), while in AUTO_RTL.
+    pub fn rtl(&self) -> Option<&Rtl> {
+        self.rtl.as_ref().filter(|_| self.mode == NavMode::AutoRtl)
+    }
+
+    /// Home NED [m]: the start pose, then where the vehicle armed, then where it took off.
+    pub fn home_ned_m(&self) -> Vector3<f64> {
+        self.home
+    }
+
+    /// Whether a failsafe is active (cleared by a mode the user selects, or by disarming).
+    pub fn in_failsafe(&self) -> bool {
+        self.in_failsafe
+    }
+
+    /// Whether the pre-arm checks pass at `now_s` (boot time over; OFFBOARD needs its stream).
+    pub fn prearm_ok(&self, now_s: f64) -> bool {
+        let booted = self
+            .cfg
+            .commander
+            .preflight_ready_s
+            .is_none_or(|t| now_s >= t);
+        booted && (self.mode != NavMode::Offboard || self.offboard_signal_ok(now_s))
+    }
+
+    /// HEARTBEAT `system_status` at `now_s`.
+    pub fn system_status(&self, now_s: f64) -> SystemStatus {
+        match (self.armed, self.in_failsafe) {
+            (true, true) => SystemStatus::Critical,
+            (true, false) => SystemStatus::Active,
+            (false, _) if self.cfg.commander.preflight_ready_s.is_none() => SystemStatus::Standby,
+            (false, _) if self.prearm_ok(now_s) => SystemStatus::Standby,
+            (false, _) => SystemStatus::Uninit,
+        }
+    }
+
+    /// Takes the events queued since the last call, oldest first, with their simulated time [s].
+    pub fn drain_events(&mut self) -> impl Iterator<Item = (f64, Px4Event)> + '_ {
+        self.events.drain(..)
+    }
+
+    /// Events lost because the queue was full.
+    pub fn events_dropped(&self) -> u64 {
+        self.events_dropped
+    }
+
+    fn push_event(&mut self, ev: Px4Event) {
+        if self.events.len() >= EVENT_QUEUE {
+            self.events.pop_front();
+            self.events_dropped += 1;
+        }
+        let now = self.time_s();
+        self.events.push_back((now, ev));
     }
 
     /// True while the setpoint stream is good enough for OFFBOARD (> min stream, gaps ≤ 0.5 s).
@@ -329,6 +482,8 @@ impl SimPx4 {
             (6, _) => {
                 if self.offboard_signal_ok(now_s) {
                     self.mode = NavMode::Offboard;
+                    self.user_mode = NavMode::Offboard;
+                    self.in_failsafe = false;
                     CommandOutcome::Accepted
                 } else {
                     CommandOutcome::TemporarilyRejected
@@ -336,8 +491,15 @@ impl SimPx4 {
             }
             (4, 3) => {
                 self.enter_hold();
+                self.user_mode = NavMode::AutoLoiter;
+                self.in_failsafe = false;
                 CommandOutcome::Accepted
             }
+            (4, 5) if self.armed => {
+                self.enter_rtl();
+                CommandOutcome::Accepted
+            }
+            (4, 5) => CommandOutcome::Denied,
             (4, 6) => self.command_land(),
             _ => CommandOutcome::Unsupported,
         }
@@ -349,10 +511,18 @@ impl SimPx4 {
             if self.armed {
                 return CommandOutcome::Accepted;
             }
+            let booting = self
+                .cfg
+                .commander
+                .preflight_ready_s
+                .is_some_and(|t| now_s < t);
+            if booting && !force {
+                return CommandOutcome::TemporarilyRejected;
+            }
             let ok = match self.mode {
                 NavMode::Offboard => self.offboard_signal_ok(now_s),
                 NavMode::AutoLoiter => true,
-                NavMode::AutoLand => false,
+                NavMode::AutoLand | NavMode::AutoRtl => false,
             };
             if !ok && !force {
                 return CommandOutcome::Denied;
@@ -360,7 +530,9 @@ impl SimPx4 {
             self.armed = true;
             self.takeoff = TakeoffState::Spoolup;
             self.t_armed_s = now_s;
+            self.home = self.est_p;
             self.ctl.reset();
+            self.push_event(Px4Event::ArmedByExternalCommand);
             CommandOutcome::Accepted
         } else {
             let on_ground = matches!(
@@ -388,6 +560,7 @@ impl SimPx4 {
             ..Setpoint::default()
         };
         self.mode = NavMode::AutoLand;
+        self.push_event(Px4Event::LandingAtCurrentPosition);
         CommandOutcome::Accepted
     }
 
@@ -395,7 +568,24 @@ impl SimPx4 {
         self.armed = false;
         self.takeoff = TakeoffState::Disarmed;
         self.landed_at_s = None;
+        self.in_failsafe = false;
+        self.airborne = false;
+        self.rtl = None;
         self.ctl.reset();
+    }
+
+    fn enter_rtl(&mut self) {
+        let yaw = self.quad.state.yaw_rad();
+        let rtl = Rtl::start(&self.cfg.commander.rtl, self.home, self.est_p, yaw);
+        self.push_event(Px4Event::RtlReturnAt {
+            return_amsl_m: self.cfg.commander.home_amsl_m + rtl.return_height_m(),
+            above_destination_m: rtl.return_height_m(),
+        });
+        if rtl.phase() == RtlPhase::Land {
+            self.push_event(Px4Event::RtlLandAtDestination);
+        }
+        self.rtl = Some(rtl);
+        self.mode = NavMode::AutoRtl;
     }
 
     fn enter_hold(&mut self) {
@@ -413,6 +603,18 @@ impl SimPx4 {
         }
     }
 
+    fn rtl_setpoint(&mut self, h: f64) -> Setpoint {
+        let land_speed = self.cfg.controller.land_speed_mps;
+        let Some(rtl) = self.rtl.as_mut() else {
+            return self.hold_sp;
+        };
+        let (sp, changed) = rtl.update(&self.cfg.commander.rtl, self.est_p, land_speed, h);
+        if changed == Some(RtlPhase::Land) {
+            self.push_event(Px4Event::RtlLandAtDestination);
+        }
+        sp
+    }
+
     /// One fixed physics/control substep.
     pub fn substep(&mut self) {
         let h = self.h_s;
@@ -424,13 +626,24 @@ impl SimPx4 {
             if lost {
                 self.failsafe_count += 1;
                 self.last_failsafe_s = Some(now);
-                self.enter_hold();
+                match c.offboard_loss_action {
+                    OffboardLossAction::Hold => self.enter_hold(),
+                    OffboardLossAction::Rtl => {
+                        self.in_failsafe = true;
+                        self.push_event(Px4Event::ArmingCheckReport {
+                            offboard_lost: true,
+                        });
+                        self.push_event(Px4Event::FailsafeRtl);
+                        self.enter_rtl();
+                    }
+                }
             }
         }
         let sp = match self.mode {
             NavMode::Offboard => self.offboard_sp.unwrap_or(self.hold_sp),
             NavMode::AutoLoiter => self.hold_sp,
             NavMode::AutoLand => self.land_sp,
+            NavMode::AutoRtl => self.rtl_setpoint(h),
         };
         let cp = &self.cfg.controller;
         let z_now = self.est_p.z;
@@ -472,6 +685,17 @@ impl SimPx4 {
             }
             TakeoffState::Flight => lim.thr_min = cp.thr_min,
         }
+        // Take-off detection: the first lift-off after arming (PX4: "Takeoff detected"; home is
+        // set again there).
+        if self.armed
+            && !self.airborne
+            && matches!(self.takeoff, TakeoffState::Rampup | TakeoffState::Flight)
+            && !self.quad.state.on_ground
+        {
+            self.airborne = true;
+            self.home = self.est_p;
+            self.push_event(Px4Event::TakeoffDetected);
+        }
         // Land detection (in flight only): on the ground long enough.
         if self.takeoff == TakeoffState::Flight {
             if self.quad.state.on_ground {
@@ -481,6 +705,7 @@ impl SimPx4 {
                     self.landed_at_s = Some(now);
                     self.ground_since_s = None;
                     motors_idle = true;
+                    self.push_event(Px4Event::LandingDetected);
                 }
             } else {
                 self.ground_since_s = None;
@@ -493,6 +718,10 @@ impl SimPx4 {
             {
                 self.disarm();
                 self.enter_hold();
+                if c.disarm_to_user_mode {
+                    self.mode = self.user_mode;
+                }
+                self.push_event(Px4Event::DisarmedByLanding);
             }
         }
         let cmd = if motors_idle || !self.armed {

@@ -9,10 +9,18 @@
 //! EXTENDED_SYS_STATE and SYS_STATUS 5 Hz, HEARTBEAT 1 Hz. Outgoing messages pass a delay queue
 //! (`latency_s`) of fixed capacity (drop-oldest when full, counted).
 //!
+//! With [`SimPx4Config::px4_sitl`] it also does what the real PX4 SITL did in the flights of
+//! `shared/data/px4_sitl_fly`: EVENT messages (no STATUSTEXT) for the commander's events, the
+//! arming-check report when the offboard computer's first heartbeat arrives, and "Connection to
+//! mission computer lost" once that heartbeat has been silent for `obc_loss_t_s`.
+//!
 //! Pure: `handle_message`, `step`, `due_messages`; the wire lives in [`super::mavlink_peer`].
 
-use super::commander::{CommandOutcome, LandedState, NavMode, SimPx4, VehicleSimConfig};
+use super::commander::{
+    CommandOutcome, CommanderParams, LandedState, NavMode, SimPx4, SystemStatus, VehicleSimConfig,
+};
 use super::controller::Setpoint;
+use super::events::{event_message, Px4Event};
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use std::collections::VecDeque;
@@ -65,6 +73,25 @@ pub struct SimPx4Config {
     pub system_id: u8,
     /// Our MAVLink component id (PX4 autopilot: 1).
     pub component_id: u8,
+    /// Send PX4's EVENT messages (the real PX4 does; off keeps the older message set).
+    pub events: bool,
+    /// Report "Connection to mission computer lost" (an EVENT) once the heartbeat of the
+    /// offboard computer (MAV_TYPE_ONBOARD_CONTROLLER or component 191) has been silent this
+    /// long [s]; `None`: never. Real PX4 SITL: 7.0-7.2 s after the last heartbeat.
+    pub obc_loss_t_s: Option<f64>,
+}
+
+impl SimPx4Config {
+    /// The simulated PX4 as the real PX4 SITL of `shared/data/px4_sitl_fly` behaved: the
+    /// commander of [`CommanderParams::px4_sitl`], EVENT messages, the mission-computer loss
+    /// after 7.0 s. Noise stays off (set `vehicle.noise` for GPS-like wander).
+    pub fn px4_sitl() -> Self {
+        let mut cfg = Self::default();
+        cfg.vehicle.commander = CommanderParams::px4_sitl();
+        cfg.events = true;
+        cfg.obc_loss_t_s = Some(7.0);
+        cfg
+    }
 }
 
 impl Default for SimPx4Config {
@@ -76,6 +103,8 @@ impl Default for SimPx4Config {
             queue_capacity: 4096,
             system_id: 1,
             component_id: 1,
+            events: false,
+            obc_loss_t_s: None,
         }
     }
 }
@@ -99,6 +128,10 @@ pub struct SimPx4Stats {
     pub tx_messages: u64,
     /// Messages dropped because the delay queue was full.
     pub tx_dropped: u64,
+    /// EVENT messages queued for sending.
+    pub tx_events: u64,
+    /// Heartbeats received from the offboard computer.
+    pub rx_obc_heartbeats: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -129,6 +162,9 @@ pub struct SimPx4Core {
     out: VecDeque<(f64, MavMessage)>,
     stats: SimPx4Stats,
     time_boot_offset_ms: i64,
+    event_seq: u16,
+    last_obc_hb_s: Option<f64>,
+    obc_lost_reported: bool,
 }
 
 impl SimPx4Core {
@@ -165,6 +201,9 @@ impl SimPx4Core {
             stats: SimPx4Stats::default(),
             cfg,
             time_boot_offset_ms: 0,
+            event_seq: 0,
+            last_obc_hb_s: None,
+            obc_lost_reported: false,
         }
     }
 
@@ -218,6 +257,55 @@ impl SimPx4Core {
             self.emit_due_streams();
             self.sim.substep();
             self.ticks += 1;
+            self.emit_events();
+        }
+    }
+
+    /// Simulated time of the last heartbeat from the offboard computer [s].
+    pub fn last_obc_heartbeat_s(&self) -> Option<f64> {
+        self.last_obc_hb_s
+    }
+
+    /// Sends the commander's queued events as EVENT messages (dropped when `events` is off), and
+    /// the mission-computer loss when its heartbeat has been silent for `obc_loss_t_s`.
+    fn emit_events(&mut self) {
+        let now = self.sim.time_s();
+        let lost = match (self.cfg.obc_loss_t_s, self.last_obc_hb_s) {
+            (Some(t), Some(last)) => !self.obc_lost_reported && now - last > t,
+            _ => false,
+        };
+        if lost {
+            self.obc_lost_reported = true;
+            self.send_event(Px4Event::MissionComputerLost, now);
+        }
+        // Fixed-size staging: the commander's queue is bounded, and this runs every substep.
+        let mut staged = [None; 8];
+        loop {
+            let mut n = 0;
+            for (slot, ev) in staged.iter_mut().zip(self.sim.drain_events()) {
+                *slot = Some(ev);
+                n += 1;
+            }
+            for (t, ev) in staged.iter_mut().take(n).filter_map(Option::take) {
+                self.send_event(ev, t);
+            }
+            if n < staged.len() {
+                break;
+            }
+        }
+    }
+
+    fn send_event(&mut self, ev: Px4Event, t_s: f64) {
+        if !self.cfg.events {
+            return;
+        }
+        let stamp_ms = (t_s * 1000.0).round() + self.time_boot_offset_ms as f64;
+        let t_ms = stamp_ms.clamp(0.0, f64::from(u32::MAX)) as u32;
+        for rec in ev.records() {
+            let msg = event_message(&rec, t_ms, self.event_seq);
+            self.event_seq = self.event_seq.wrapping_add(1);
+            self.stats.tx_events += 1;
+            self.enqueue(msg);
         }
     }
 
@@ -276,6 +364,24 @@ impl SimPx4Core {
                 let p = [d.param1, d.param2, d.param3, d.param4];
                 self.command(d.command, p, header, now_s);
             }
+            MavMessage::HEARTBEAT(d)
+                if d.mavtype == MavType::MAV_TYPE_ONBOARD_CONTROLLER
+                    || header.component_id == 191 =>
+            {
+                self.stats.rx_obc_heartbeats += 1;
+                if self.last_obc_hb_s.is_none() {
+                    // PX4 sends its arming-check report when the partner shows up (7.744 s
+                    // in sigint_midflight, 28 ms after the first heartbeat of the stack).
+                    self.send_event(
+                        Px4Event::ArmingCheckReport {
+                            offboard_lost: false,
+                        },
+                        now_s,
+                    );
+                }
+                self.last_obc_hb_s = Some(now_s);
+                self.obc_lost_reported = false;
+            }
             _ => self.stats.rx_ignored += 1,
         }
     }
@@ -326,11 +432,12 @@ impl SimPx4Core {
         let v = s.est_v_ned_mps();
         match stream {
             Stream::Heartbeat => {
+                // As the real heartbeats: OFFBOARD 17 / 145 (armed), AUTO_* 29 / 157.
                 let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
-                    | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
-                if matches!(s.mode(), NavMode::AutoLoiter | NavMode::AutoLand) {
-                    base |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED;
+                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
+                if s.mode() != NavMode::Offboard {
+                    base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+                        | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED;
                 }
                 if s.armed() {
                     base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
@@ -340,10 +447,11 @@ impl SimPx4Core {
                     mavtype: MavType::MAV_TYPE_QUADROTOR,
                     autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
                     base_mode: base,
-                    system_status: if s.armed() {
-                        MavState::MAV_STATE_ACTIVE
-                    } else {
-                        MavState::MAV_STATE_STANDBY
+                    system_status: match s.system_status(s.time_s()) {
+                        SystemStatus::Uninit => MavState::MAV_STATE_UNINIT,
+                        SystemStatus::Standby => MavState::MAV_STATE_STANDBY,
+                        SystemStatus::Active => MavState::MAV_STATE_ACTIVE,
+                        SystemStatus::Critical => MavState::MAV_STATE_CRITICAL,
                     },
                     mavlink_version: 3,
                 })

@@ -6,8 +6,8 @@
 //! - lockstep: the caller alternates `step(dt_s)`, `flush_outgoing()` and `poll_incoming()`
 //!   (both non-blocking) so one thread can interleave the simulated PX4 and the stack
 //!   deterministically;
-//! - real time: [`spawn_realtime`] runs that loop in a thread paced by the wall clock, until
-//!   [`RealtimeHandle::stop`].
+//! - real time: [`spawn_realtime`] (in [`super::realtime_runner`]) runs that loop in a thread
+//!   paced by the wall clock, until [`RealtimeHandle::stop`] or [`RealtimeHandle::kill`].
 //!
 //! UDP follows PX4 SITL's Onboard link: we bind 127.0.0.1:14580 and send to 127.0.0.1:14540
 //! (both configurable). A pty/serial path is opened read/write, non-blocking; a real serial port
@@ -17,7 +17,8 @@
 //! with the simulated clock brought up to the wall clock right after the read.
 //! Malformed input is counted and dropped, never fatal.
 
-use super::core::{SimPx4Config, SimPx4Core, SimPx4Stats};
+use super::core::SimPx4Core;
+pub use super::realtime_runner::{spawn_realtime, RealtimeConfig, RealtimeHandle, RealtimeStatus};
 use mavlink::dialects::common::MavMessage;
 use mavlink::error::MessageReadError;
 use mavlink::{MavHeader, MavlinkReader};
@@ -26,10 +27,6 @@ use std::fs::File;
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
 
 /// Default local UDP address of PX4 SITL's Onboard link.
 pub const PX4_SITL_LOCAL: &str = "127.0.0.1:14580";
@@ -316,7 +313,7 @@ impl SimPx4Link {
 
     /// Reads everything available on the wire into the decoder's buffer, handling nothing.
     /// Non-blocking.
-    fn read_incoming(&mut self) -> Result<(), LinkError> {
+    pub(super) fn read_incoming(&mut self) -> Result<(), LinkError> {
         loop {
             let r = match &mut self.io {
                 Io::Udp { sock, .. } => sock.recv_from(&mut self.rx).map(|(n, _)| n),
@@ -355,7 +352,7 @@ impl SimPx4Link {
 
     /// Decodes what [`read_incoming`](Self::read_incoming) buffered and hands it to the core as
     /// arrived at `now` (simulated clock); returns the number of messages handled.
-    fn handle_incoming(&mut self, now: f64) -> usize {
+    pub(super) fn handle_incoming(&mut self, now: f64) -> usize {
         let mut handled = 0;
         loop {
             match self.reader.read_any_message::<MavMessage>() {
@@ -420,112 +417,6 @@ impl SimPx4Link {
     }
 }
 
-/// Configuration of the real-time runner.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RealtimeConfig {
-    /// The simulated PX4.
-    pub sim: SimPx4Config,
-    /// The wire.
-    pub transport: Transport,
-    /// Simulated seconds per wall second (1.0 = real time).
-    pub speed: f64,
-    /// Wall-clock period of the loop [s].
-    pub tick_s: f64,
-}
-
-impl Default for RealtimeConfig {
-    fn default() -> Self {
-        Self {
-            sim: SimPx4Config::default(),
-            transport: Transport::default(),
-            speed: 1.0,
-            tick_s: 0.002,
-        }
-    }
-}
-
-/// A snapshot of the running simulation, refreshed every tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RealtimeStatus {
-    /// Simulated time [s].
-    pub time_s: f64,
-    /// Armed.
-    pub armed: bool,
-    /// HEARTBEAT custom_mode now.
-    pub custom_mode: u32,
-    /// Ground-truth position NED [m].
-    pub p_ned_m: [f64; 3],
-    /// Failsafe activations.
-    pub failsafe_count: u32,
-    /// Simulated time of the last failsafe [s].
-    pub last_failsafe_s: Option<f64>,
-    /// Simulated arrival time of the last setpoint [s].
-    pub last_setpoint_s: Option<f64>,
-    /// Counters.
-    pub stats: SimPx4Stats,
-}
-
-/// Handle of a running real-time simulation.
-pub struct RealtimeHandle {
-    stop: Arc<AtomicBool>,
-    status: Arc<Mutex<RealtimeStatus>>,
-    join: Option<JoinHandle<Result<SimPx4Stats, LinkError>>>,
-    local_addr: Option<SocketAddr>,
-}
-
-impl RealtimeHandle {
-    /// The latest status.
-    pub fn status(&self) -> RealtimeStatus {
-        match self.status.lock() {
-            Ok(s) => *s,
-            Err(p) => *p.into_inner(),
-        }
-    }
-
-    /// The bound UDP address (None on serial).
-    pub fn local_addr(&self) -> Option<SocketAddr> {
-        self.local_addr
-    }
-
-    /// Stops the thread and returns the final counters.
-    ///
-    /// # Errors
-    /// The error that ended the loop, or [`LinkError::Runner`] if it panicked.
-    pub fn stop(mut self) -> Result<SimPx4Stats, LinkError> {
-        self.stop.store(true, Ordering::SeqCst);
-        match self.join.take() {
-            Some(j) => j
-                .join()
-                .map_err(|_| LinkError::Runner("thread panicked".into()))?,
-            None => Err(LinkError::Runner("already stopped".into())),
-        }
-    }
-}
-
-impl Drop for RealtimeHandle {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(j) = self.join.take() {
-            let _ = j.join();
-        }
-    }
-}
-
-fn snapshot(link: &SimPx4Link) -> RealtimeStatus {
-    let v = link.core().vehicle();
-    let p = v.truth().p_ned_m;
-    RealtimeStatus {
-        time_s: v.time_s(),
-        armed: v.armed(),
-        custom_mode: v.mode().custom_mode(),
-        p_ned_m: [p.x, p.y, p.z],
-        failsafe_count: v.failsafe_count(),
-        last_failsafe_s: v.last_failsafe_s(),
-        last_setpoint_s: v.last_setpoint_s(),
-        stats: link.core().stats(),
-    }
-}
-
 /// The sending side of a byte-stream link (serial/pty) on a non-blocking device: a frame goes
 /// out whole or not at all. A message that finds the device full (it takes no byte), or still
 /// holding back the tail of an earlier frame, is dropped whole and counted, as PX4's mavlink
@@ -578,63 +469,6 @@ fn write_some<W: Write>(w: &mut W, buf: &[u8]) -> Result<usize, LinkError> {
         }
     }
     Ok(done)
-}
-
-/// Opens the transport and runs the simulated PX4 in a thread, paced by the wall clock.
-///
-/// # Errors
-/// When the transport cannot be opened (the thread is not started then).
-pub fn spawn_realtime(cfg: RealtimeConfig) -> Result<RealtimeHandle, LinkError> {
-    let mut link = SimPx4Link::open(SimPx4Core::new(cfg.sim.clone()), &cfg.transport)?;
-    let local_addr = link.local_addr();
-    let stop = Arc::new(AtomicBool::new(false));
-    let status = Arc::new(Mutex::new(snapshot(&link)));
-    let (stop2, status2) = (stop.clone(), status.clone());
-    let speed = if cfg.speed.is_finite() && cfg.speed > 0.0 {
-        cfg.speed
-    } else {
-        1.0
-    };
-    let tick = Duration::from_secs_f64(cfg.tick_s.clamp(0.0005, 0.05));
-    let join = std::thread::Builder::new()
-        .name("px4sim".into())
-        .spawn(move || -> Result<SimPx4Stats, LinkError> {
-            let start = Instant::now();
-            let mut next = start;
-            while !stop2.load(Ordering::SeqCst) {
-                // Read first, then bring the simulated clock up to the wall clock of that
-                // moment, then handle: what was read is stamped with the time it was in hand
-                // (as PX4 stamps reception on its own clock), never with the time of the tick
-                // before, which is older by however long the read or a descheduling took.
-                link.read_incoming()?;
-                let target = start.elapsed().as_secs_f64() * speed;
-                let dt = target - link.core().time_s();
-                if dt > 0.0 {
-                    link.step(dt);
-                }
-                let now = link.core().time_s();
-                link.handle_incoming(now);
-                link.flush_outgoing()?;
-                if let Ok(mut s) = status2.lock() {
-                    *s = snapshot(&link);
-                }
-                next += tick;
-                let now = Instant::now();
-                if next > now {
-                    std::thread::sleep(next - now);
-                } else {
-                    next = now;
-                }
-            }
-            Ok(link.core().stats())
-        })
-        .map_err(|e| LinkError::Runner(e.to_string()))?;
-    Ok(RealtimeHandle {
-        stop,
-        status,
-        join: Some(join),
-        local_addr,
-    })
 }
 
 #[cfg(test)]
