@@ -76,9 +76,10 @@ pub enum LostReason {
 }
 
 /// Protocol phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Phase {
     /// Nothing requested.
+    #[default]
     Idle,
     /// Streaming setpoints, waiting for `prestream_s` of them.
     Prestreaming,
@@ -113,6 +114,11 @@ pub struct OffboardConfig {
     pub command_retries: u32,
     /// No autopilot heartbeat for this long is link loss [s].
     pub link_loss_timeout_s: f64,
+    /// How long a command answered TEMPORARILY_REJECTED keeps being resent (every
+    /// `command_ack_timeout_s`) without spending `command_retries` [s]: PX4 answers so while its
+    /// pre-arm checks do not pass yet (the first ~3.6 s after boot in SITL), and an autopilot that
+    /// starts after the stack is met exactly then.
+    pub busy_wait_s: f64,
 }
 
 impl Default for OffboardConfig {
@@ -123,6 +129,7 @@ impl Default for OffboardConfig {
             command_ack_timeout_s: 0.5,
             command_retries: 3,
             link_loss_timeout_s: 3.0,
+            busy_wait_s: 15.0,
         }
     }
 }
@@ -143,6 +150,10 @@ struct Pending {
     cmd: Command,
     sent_ns: u64,
     attempt: u8,
+    /// First send of this command (for `busy_wait_s`).
+    first_ns: u64,
+    /// The latest answer to it was TEMPORARILY_REJECTED.
+    busy: bool,
 }
 
 fn s_to_ns(s: f64) -> u64 {
@@ -250,7 +261,13 @@ impl Offboard {
                                     return None;
                                 }
                             }
-                            1 => {} // temporarily rejected: retry on timeout
+                            1 => {
+                                // Temporarily rejected: resend on timeout, without spending the
+                                // retry budget while within `busy_wait_s`.
+                                if let Some(pp) = self.pending.as_mut() {
+                                    pp.busy = true;
+                                }
+                            }
                             r => {
                                 self.pending = None;
                                 self.set_phase(Phase::Failed(FailReason::Denied(cmd, r)), now_ns);
@@ -260,7 +277,19 @@ impl Offboard {
                         }
                     }
                 }
+                let p = self.pending.unwrap_or(p);
                 if now_ns.saturating_sub(p.sent_ns) >= timeout_ns {
+                    let busy_ok =
+                        p.busy && now_ns.saturating_sub(p.first_ns) < s_to_ns(self.cfg.busy_wait_s);
+                    if busy_ok {
+                        self.pending = Some(Pending {
+                            sent_ns: now_ns,
+                            busy: false,
+                            ..p
+                        });
+                        out.command = Some((cmd, p.attempt));
+                        return None;
+                    }
                     if u32::from(p.attempt) >= self.cfg.command_retries {
                         self.pending = None;
                         self.set_phase(Phase::Failed(FailReason::NoAck(cmd)), now_ns);
@@ -272,6 +301,8 @@ impl Offboard {
                         cmd,
                         sent_ns: now_ns,
                         attempt,
+                        first_ns: p.first_ns,
+                        busy: false,
                     });
                     out.command = Some((cmd, attempt));
                 }
@@ -282,6 +313,8 @@ impl Offboard {
                     cmd,
                     sent_ns: now_ns,
                     attempt: 0,
+                    first_ns: now_ns,
+                    busy: false,
                 });
                 out.command = Some((cmd, 0));
                 None

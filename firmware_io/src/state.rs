@@ -87,6 +87,30 @@ impl Px4Mode {
         }
     }
 
+    /// PX4's name of the mode, as QGroundControl shows it (`OFFBOARD`, `AUTO.LAND`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Unknown => "UNKNOWN",
+            Self::Manual => "MANUAL",
+            Self::Altctl => "ALTCTL",
+            Self::Posctl => "POSCTL",
+            Self::AutoReady => "AUTO.READY",
+            Self::AutoTakeoff => "AUTO.TAKEOFF",
+            Self::AutoLoiter => "AUTO.LOITER",
+            Self::AutoMission => "AUTO.MISSION",
+            Self::AutoRtl => "AUTO.RTL",
+            Self::AutoLand => "AUTO.LAND",
+            Self::AutoFollowTarget => "AUTO.FOLLOW_TARGET",
+            Self::AutoPrecland => "AUTO.PRECLAND",
+            Self::AutoOther(_) => "AUTO.OTHER",
+            Self::Acro => "ACRO",
+            Self::Offboard => "OFFBOARD",
+            Self::Stabilized => "STABILIZED",
+            Self::Rattitude => "RATTITUDE",
+            Self::Other { .. } => "OTHER",
+        }
+    }
+
     /// Encodes back into PX4's `custom_mode` (for simulators and tests).
     pub fn to_custom_mode(self) -> u32 {
         let (main, sub): (u32, u32) = match self {

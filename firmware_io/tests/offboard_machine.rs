@@ -188,3 +188,68 @@ fn heartbeat_silence_is_link_loss() {
     }
     assert_eq!(s.ob.phase(), Phase::LinkLost);
 }
+
+/// Drives the machine to `Arming` (OFFBOARD accepted).
+fn to_arming(s: &mut Sim) {
+    s.ob.start(s.now);
+    s.run(1600, true);
+    s.ack(Command::SetModeOffboard, 0);
+    s.hb(Px4Mode::Offboard, false);
+    s.run(40, true);
+    assert_eq!(s.ob.phase(), Phase::Arming);
+}
+
+#[test]
+fn arm_temporarily_rejected_while_px4_boots_is_resent_without_spending_retries() {
+    // PX4 answers ARM with TEMPORARILY_REJECTED until its pre-arm checks pass (~3.6 s after boot
+    // in SITL): an autopilot found during its boot must still be armed once it is ready, not
+    // given up on after command_retries x command_ack_timeout_s (2 s).
+    let mut s = Sim::new();
+    to_arming(&mut s);
+    for _ in 0..12 {
+        // 6 s of "not yet": an answer to every send
+        s.ack(Command::Arm, 1);
+        s.run(500, true);
+        assert_eq!(
+            s.ob.phase(),
+            Phase::Arming,
+            "still waiting at {} ms",
+            s.now / MS
+        );
+    }
+    let arms: Vec<_> = s.sent.iter().filter(|x| x.1 == Command::Arm).collect();
+    assert!(arms.len() >= 12, "resent every ack timeout: {arms:?}");
+    assert!(arms.iter().all(|a| a.2 == 0), "no retry spent: {arms:?}");
+    s.ack(Command::Arm, 0);
+    s.hb(Px4Mode::Offboard, true);
+    s.run(40, true);
+    assert_eq!(s.ob.phase(), Phase::Active);
+}
+
+#[test]
+fn arm_temporarily_rejected_for_longer_than_busy_wait_fails() {
+    let mut s = Sim::new();
+    to_arming(&mut s);
+    let t0 = s.now;
+    while s.ob.phase() == Phase::Arming && s.now - t0 < 40_000 * MS {
+        s.ack(Command::Arm, 1);
+        s.run(100, true);
+    }
+    assert_eq!(s.ob.phase(), Phase::Failed(FailReason::NoAck(Command::Arm)));
+    let waited_s = (s.now - t0) as f64 * 1e-9;
+    // busy_wait_s (15 s), then the 3 ordinary retries of 0.5 s
+    assert!(
+        (15.0..18.0).contains(&waited_s),
+        "gave up after {waited_s:.1} s"
+    );
+}
+
+#[test]
+fn arm_never_answered_still_fails_after_the_retries() {
+    let mut s = Sim::new();
+    to_arming(&mut s);
+    s.run(3000, true);
+    assert_eq!(s.ob.phase(), Phase::Failed(FailReason::NoAck(Command::Arm)));
+    let arms = s.sent.iter().filter(|x| x.1 == Command::Arm).count();
+    assert_eq!(arms, 4, "first send + 3 retries");
+}
