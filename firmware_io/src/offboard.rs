@@ -150,6 +150,8 @@ struct Pending {
     cmd: Command,
     sent_ns: u64,
     attempt: u8,
+    /// Retries spent of `command_retries` (resends while busy do not count).
+    spent: u32,
     /// First send of this command (for `busy_wait_s`).
     first_ns: u64,
     /// The latest answer to it was TEMPORARILY_REJECTED.
@@ -282,25 +284,29 @@ impl Offboard {
                     let busy_ok =
                         p.busy && now_ns.saturating_sub(p.first_ns) < s_to_ns(self.cfg.busy_wait_s);
                     if busy_ok {
+                        // A retransmission all the same: the next confirmation number.
+                        let attempt = p.attempt.saturating_add(1);
                         self.pending = Some(Pending {
                             sent_ns: now_ns,
                             busy: false,
+                            attempt,
                             ..p
                         });
-                        out.command = Some((cmd, p.attempt));
+                        out.command = Some((cmd, attempt));
                         return None;
                     }
-                    if u32::from(p.attempt) >= self.cfg.command_retries {
+                    if p.spent >= self.cfg.command_retries {
                         self.pending = None;
                         self.set_phase(Phase::Failed(FailReason::NoAck(cmd)), now_ns);
                         out.changed = true;
                         return Some(false);
                     }
-                    let attempt = p.attempt + 1;
+                    let attempt = p.attempt.saturating_add(1);
                     self.pending = Some(Pending {
                         cmd,
                         sent_ns: now_ns,
                         attempt,
+                        spent: p.spent + 1,
                         first_ns: p.first_ns,
                         busy: false,
                     });
@@ -313,6 +319,7 @@ impl Offboard {
                     cmd,
                     sent_ns: now_ns,
                     attempt: 0,
+                    spent: 0,
                     first_ns: now_ns,
                     busy: false,
                 });

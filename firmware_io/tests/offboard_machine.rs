@@ -200,7 +200,7 @@ fn to_arming(s: &mut Sim) {
 }
 
 #[test]
-fn arm_temporarily_rejected_while_px4_boots_is_resent_without_spending_retries() {
+fn arm_temporarily_rejected_while_px4_boots_is_resent_beyond_the_retries() {
     // PX4 answers ARM with TEMPORARILY_REJECTED until its pre-arm checks pass (~3.6 s after boot
     // in SITL): an autopilot found during its boot must still be armed once it is ready, not
     // given up on after command_retries x command_ack_timeout_s (2 s).
@@ -219,7 +219,9 @@ fn arm_temporarily_rejected_while_px4_boots_is_resent_without_spending_retries()
     }
     let arms: Vec<_> = s.sent.iter().filter(|x| x.1 == Command::Arm).collect();
     assert!(arms.len() >= 12, "resent every ack timeout: {arms:?}");
-    assert!(arms.iter().all(|a| a.2 == 0), "no retry spent: {arms:?}");
+    // MAVLink: each retransmission carries the next confirmation number
+    let conf: Vec<u8> = arms.iter().map(|a| a.2).collect();
+    assert_eq!(conf, (0..arms.len() as u8).collect::<Vec<u8>>());
     s.ack(Command::Arm, 0);
     s.hb(Px4Mode::Offboard, true);
     s.run(40, true);
