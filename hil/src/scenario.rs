@@ -208,6 +208,47 @@ pub struct Scenario {
     pub obstacles: Vec<ObstacleSpec>,
     /// Success criteria.
     pub success: SuccessSpec,
+    /// How `fly --scenario` places the polyline: `"mission_start"` (default) relative to the
+    /// vehicle's pose when the mission starts (the scenario's start pose maps onto it: its
+    /// position, and its `yaw_deg` onto the vehicle's heading); `"local"` as given, in PX4's
+    /// local frame. `sim` flies the scenario's own world either way.
+    #[serde(default)]
+    pub frame: ScenarioFrame,
+}
+
+/// See [`Scenario::frame`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScenarioFrame {
+    /// Relative to the vehicle's pose at mission start.
+    #[default]
+    MissionStart,
+    /// PX4's local frame, as given.
+    Local,
+}
+
+impl Scenario {
+    /// The polyline `fly --scenario` flies and its frame: relative to the scenario's start pose
+    /// (x ahead along `start.yaw_deg`, y left, z up) for [`ScenarioFrame::MissionStart`], as
+    /// given for [`ScenarioFrame::Local`]. `None` for the inference source.
+    pub fn fly_reference(&self) -> Option<(Vec<Vector3<f64>>, ScenarioFrame)> {
+        let poly = imagined_polyline(self)?;
+        Some(match self.frame {
+            ScenarioFrame::Local => (poly, ScenarioFrame::Local),
+            ScenarioFrame::MissionStart => {
+                let start = self.start_enu_m();
+                let (s, c) = self.start.yaw_deg.to_radians().sin_cos();
+                let rel = poly
+                    .iter()
+                    .map(|p| {
+                        let d = p - start;
+                        Vector3::new(c * d.x + s * d.y, -s * d.x + c * d.y, d.z)
+                    })
+                    .collect();
+                (rel, ScenarioFrame::MissionStart)
+            }
+        })
+    }
 }
 
 /// A scenario file could not be used.

@@ -197,6 +197,7 @@ pub fn scenario_of(t: &UavFlowTask, with_obstacle: bool) -> Scenario {
             yaw_tol_deg: 20.0,
             coverage: None,
         },
+        frame: Default::default(),
     }
 }
 

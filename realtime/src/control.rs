@@ -47,8 +47,8 @@ pub use access::{
 };
 pub use server::{admit, Admission, ConnAge, ControlServer, ServerLimits};
 
-use crate::failsafe::{FailsafeMode, OffboardState};
 use crate::slot::LatestSlot;
+pub use crate::status::{link_json, StatusSnapshot};
 use crossbeam::queue::ArrayQueue;
 use serde::{Deserialize, Serialize};
 use std::io::{self, BufRead, BufReader, Read, Write};
@@ -144,93 +144,6 @@ pub enum ControlCommand {
     Hold,
     /// Land.
     Land,
-}
-
-/// What the executive publishes for `status` (`Copy`, for a [`LatestSlot`]).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct StatusSnapshot {
-    /// Executive clock, ns.
-    pub time_ns: u64,
-    /// Failsafe mode.
-    pub mode: FailsafeMode,
-    /// OFFBOARD state.
-    pub offboard: OffboardState,
-    /// Vehicle armed.
-    pub armed: bool,
-    /// Position ENU, m.
-    pub p_enu_m: [f64; 3],
-    /// Velocity ENU, m/s.
-    pub v_enu_mps: [f64; 3],
-    /// Loop ticks so far.
-    pub ticks: u64,
-    /// Ticks that woke after their deadline's budget.
-    pub deadline_misses: u64,
-    /// Replans so far.
-    pub replans: u64,
-    /// Replans that ran out of budget.
-    pub budget_misses: u64,
-    /// Polylines received.
-    pub polylines_received: u64,
-    /// Id of the instruction being flown (0: none).
-    pub instruction_id: u64,
-    /// The flight log stopped on a write error (disk full, device gone); set when it happens.
-    pub log_write_failed: bool,
-    /// No inference worker takes instructions (`[inference] enabled = false`, or references from
-    /// a scenario): `instruct` is refused with an error instead of answering ok and dropping
-    /// the text.
-    pub imagination_off: bool,
-    /// The MAVLink link's counters (received, dropped by reason, refused senders, sent).
-    pub link: firmware_io::LinkStats,
-}
-
-impl StatusSnapshot {
-    /// The JSON object of a `status` response.
-    pub fn to_json(&self) -> serde_json::Value {
-        let offboard = match self.offboard {
-            OffboardState::Engaging => "engaging",
-            OffboardState::Active => "active",
-            OffboardState::Lost => "lost",
-        };
-        serde_json::json!({
-            "time_ns": self.time_ns,
-            "mode": self.mode.name(),
-            "offboard": offboard,
-            "armed": self.armed,
-            "p_enu_m": self.p_enu_m,
-            "v_enu_mps": self.v_enu_mps,
-            "ticks": self.ticks,
-            "deadline_misses": self.deadline_misses,
-            "replans": self.replans,
-            "budget_misses": self.budget_misses,
-            "polylines_received": self.polylines_received,
-            "instruction_id": self.instruction_id,
-            "log_write_failed": self.log_write_failed,
-            "imagination": !self.imagination_off,
-            "link": link_json(&self.link),
-        })
-    }
-}
-
-/// The link counters of `status` and of the flight summary, by name.
-pub fn link_json(l: &firmware_io::LinkStats) -> serde_json::Value {
-    serde_json::json!({
-        "rx_bytes": l.rx_bytes,
-        "rx_frames": l.rx_frames,
-        "decoded": l.decoded,
-        "garbage_bytes": l.garbage_bytes,
-        "bad_crc": l.bad_crc,
-        "unknown_id": l.unknown_id,
-        "truncated_bytes": l.truncated_bytes,
-        "ignored_foreign": l.ignored_foreign,
-        "unsigned_rejected": l.unsigned_rejected,
-        "bad_signature": l.bad_signature,
-        "replayed": l.replayed,
-        "peer_refused": l.peer_refused,
-        "peer_moves": l.peer_moves,
-        "seq_lost": l.seq_lost,
-        "tx_frames": l.tx_frames,
-        "tx_dropped": l.tx_dropped,
-    })
 }
 
 /// Why the control interface failed.

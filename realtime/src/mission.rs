@@ -13,9 +13,10 @@
 //! | any phase after `WaitingOffboard` but `Landing`/`Landed` | | OFFBOARD lost (the pilot or PX4 took over) | `Stopped` |
 
 /// Where the mission is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Phase {
     /// Streaming hold setpoints, waiting for OFFBOARD and arming.
+    #[default]
     WaitingOffboard,
     /// Climbing to the take-off altitude.
     Takeoff,

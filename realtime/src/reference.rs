@@ -34,11 +34,26 @@ pub enum ReferenceError {
     NotFinite(usize),
 }
 
+/// The frame a reference's points are given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ReferenceFrame {
+    /// The autopilot's local frame (ENU of PX4's local origin), as imagined polylines are once
+    /// moved from their capture pose, and as the simulator's world is.
+    #[default]
+    Local,
+    /// Relative to the vehicle's pose when the mission starts: x ahead along its heading, y to
+    /// its left, z up from where it stands (a scenario or file reference without
+    /// `frame = "local"`). The loop moves the points onto that pose before flying them.
+    MissionStart,
+}
+
 /// A world-frame ENU reference polyline of at most [`MAX_REFERENCE_POINTS`] points.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reference {
     points: [Vec3; MAX_REFERENCE_POINTS],
     len: usize,
+    /// The frame of the points ([`ReferenceFrame::Local`] once anchored).
+    pub frame: ReferenceFrame,
     /// When the producer captured the frame it was imagined from (injected clock), ns.
     pub captured_ns: u64,
     /// Producer's sequence number (increasing).
@@ -73,10 +88,32 @@ impl Reference {
         Ok(Reference {
             points,
             len: points_enu_m.len(),
+            frame: ReferenceFrame::Local,
             captured_ns,
             seq,
             published_ns: captured_ns,
         })
+    }
+
+    /// The same points in `frame`.
+    pub fn in_frame(mut self, frame: ReferenceFrame) -> Reference {
+        self.frame = frame;
+        self
+    }
+
+    /// Moves a [`ReferenceFrame::MissionStart`] reference onto the mission-start pose
+    /// (`p0_enu_m`, heading `yaw0_enu_rad`): p = p0 + Rz(yaw0) p_rel; the frame becomes
+    /// [`ReferenceFrame::Local`]. A local reference is left as it is.
+    pub fn anchor_at(&mut self, p0_enu_m: Vec3, yaw0_enu_rad: f64) {
+        if self.frame != ReferenceFrame::MissionStart {
+            return;
+        }
+        let (s, c) = yaw0_enu_rad.sin_cos();
+        for p in &mut self.points[..self.len] {
+            let (x, y) = (p.x, p.y);
+            *p = p0_enu_m + Vec3::new(c * x - s * y, s * x + c * y, p.z);
+        }
+        self.frame = ReferenceFrame::Local;
     }
 
     /// Keeps the first `n` points (at least one; no-op when `n` is not shorter).
@@ -90,6 +127,7 @@ impl Reference {
         Reference {
             points: [Vec3::zeros(); MAX_REFERENCE_POINTS],
             len: 1,
+            frame: ReferenceFrame::Local,
             captured_ns: 0,
             seq: 0,
             published_ns: 0,

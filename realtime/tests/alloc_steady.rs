@@ -1,5 +1,6 @@
 //! Zero allocations in the steady state of the planner loop: 10,000 lockstep ticks of the whole
-//! stack (link poll and telemetry decode, OFFBOARD protocol, reference and map slots, failsafe,
+//! stack (the tick core of `realtime::loop_core`, the same code `fly` runs on its threads; the
+//! threaded `fly` loop itself is counted by `tests/tests/fly_alloc.rs`) (link poll and telemetry decode, OFFBOARD protocol, reference and map slots, failsafe,
 //! mission, replans by the B-spline planner, setpoint sampling, MAVLink encode and send,
 //! heartbeat, latency histograms, the flight-log records of each tick: vehicle state, setpoint,
 //! replan timing, accepted trajectory, reference) after start-up, counted by our own global
@@ -9,11 +10,10 @@
 mod stack_support;
 
 use firmware_io::Vec3;
-use realtime::clock::Clock;
 use realtime::mission::Phase;
 use realtime::stack::StackOptions;
 use realtime::ulog::logger::LogSink;
-use realtime::ulog::{tick, Record};
+use realtime::ulog::Record;
 use stack_support::{sim_config, Rig};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -82,8 +82,10 @@ fn ten_thousand_steady_ticks_allocate_nothing() {
     })
     .expect("reached Follow with accepted replans");
     let before = rig.stack.status();
-    // the logger's queue, drained here each tick as the logger thread would (allocated now)
+    // the logger's queue, drained here each tick as the logger thread would (allocated now);
+    // the tick core pushes the records itself, as in `fly`
     let sink = LogSink::detached(4096);
+    rig.stack.set_log_sink(Some(sink.clone()));
     let mut allocs = 0u64;
     let mut trajectories = 0u64;
     for _ in 0..10_000 {
@@ -92,17 +94,6 @@ fn ten_thousand_steady_ticks_allocate_nothing() {
         let a0 = ALLOCS.load(Ordering::Relaxed);
         COUNTING.with(|c| c.set(true));
         rig.stack.step();
-        let now_us = rig.clock.now_ns() / 1000;
-        if let Some(v) = rig.stack.status().vehicle {
-            tick::push_vehicle_state(&sink, &v);
-        }
-        if let Some(out) = rig.stack.last_output().copied() {
-            if let Some(r) = &out.replan {
-                tick::push_replan_timing(&sink, now_us, r);
-            }
-            tick::push_setpoint_and_event(&sink, now_us, &out, true);
-        }
-        rig.stack.log_plan_records(&sink, now_us);
         while let Some(rec) = sink.pop() {
             trajectories += u64::from(matches!(rec, Record::Trajectory(_)));
         }

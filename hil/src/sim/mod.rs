@@ -175,7 +175,6 @@ pub struct SimRun {
     follow_end_s: Option<f64>,
     log: Option<(FlightLogger, LogSink)>,
     imagination: Option<imagine::SimImagination>,
-    last_state_ns: u64,
     // kept alive for the flight (killed on drop)
     _pty: Option<PtyPair>,
     wall_start: std::time::Instant,
@@ -296,6 +295,8 @@ impl SimRun {
                 ) {
                     sink.push(Record::Polyline(rec));
                 }
+                // the tick core writes each step's records, as in `fly`
+                stack.set_log_sink(Some(sink.clone()));
                 Some((logger, sink))
             }
             None => None,
@@ -324,29 +325,9 @@ impl SimRun {
             follow_end_s: None,
             log,
             imagination,
-            last_state_ns: 0,
             _pty: pty,
             wall_start: std::time::Instant::now(),
         })
-    }
-
-    fn log_step(&mut self) {
-        use realtime::ulog::tick;
-        let Some((_, sink)) = &self.log else { return };
-        let now_us = self.clock.now_ns() / 1000;
-        let status = self.stack.status();
-        if let Some(v) = status.vehicle.filter(|v| v.stamp_ns != self.last_state_ns) {
-            self.last_state_ns = v.stamp_ns;
-            tick::push_vehicle_state(sink, &v);
-        }
-        let Some(out) = self.stack.last_output() else {
-            return;
-        };
-        if let Some(r) = &out.replan {
-            tick::push_replan_timing(sink, now_us, r);
-        }
-        tick::push_setpoint_and_event(sink, now_us, out, true);
-        self.stack.log_plan_records(sink, now_us);
     }
 
     /// Simulated time since the start, s.
@@ -470,7 +451,6 @@ impl SimRun {
         }
         if ctl.run_stack {
             self.stack.step();
-            self.log_step();
         }
         if ctl.stack_to_px4 {
             self.px4

@@ -269,6 +269,19 @@ pub struct FailsafeSection {
     /// Geofence for references: horizontal radius around the start position, m (absent: none).
     #[serde(default)]
     pub fence_radius_m: Option<f64>,
+    /// What the first SIGINT/SIGTERM in the air commands (absent: land).
+    #[serde(default)]
+    pub on_signal: Option<OnSignal>,
+}
+
+/// `failsafe.on_signal`.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum OnSignal {
+    /// Land where the vehicle is, then wait for PX4 to disarm.
+    Land,
+    /// Hold where the vehicle is until told to land or PX4 takes over.
+    Hold,
 }
 
 /// `[log]`: the flight log.

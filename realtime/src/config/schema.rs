@@ -525,6 +525,15 @@ pub const SCHEMA: &[Param] = &[
         false,
         "references are cut where they leave this horizontal radius around the start (absent: no limit)",
     ),
+    p(
+        "failsafe.on_signal",
+        Str,
+        "",
+        0.0,
+        0.0,
+        false,
+        "what the first SIGINT/SIGTERM in the air commands: land (default, where the vehicle is) or hold; the run ends once landed and disarmed",
+    ),
     // log
     p(
         "log.dir",

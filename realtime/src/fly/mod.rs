@@ -11,27 +11,38 @@
 //! | `logger` | normal | the ULog flight log ([`crate::ulog::logger::FlightLogger`]) |
 //! | `control` | normal | the Unix-socket control interface ([`crate::control::ControlServer`]) |
 //!
-//! The run ends on SIGINT/SIGTERM, at the mission's end (landed or stopped), or after
-//! `max_duration_s`; the latency histograms are printed and written to the log.
+//! `planner` and `link` run the tick core ([`crate::loop_core`]) that the lockstep simulator
+//! runs too: [`LoopCore::tick`] on the first, [`LinkCore::poll`]/[`LinkCore::forward`] on the
+//! second.
+//!
+//! ## How a run ends ([`Outcome`], exit codes in `docs/px4.md`)
+//! The main thread supervises: the mission landed and PX4 disarmed (completed); PX4 or the pilot
+//! left OFFBOARD (aborted); the autopilot never found within `wait_autopilot_s`, or lost after we
+//! armed it; `max_duration_s`. The first SIGINT/SIGTERM on the ground ends the run at once; in
+//! the air it commands `on_signal` (land or hold) and the run goes on until the vehicle has
+//! landed and disarmed (or PX4 took over); a second signal ends it at once. The latency
+//! histograms are written to the log; the caller prints the summary once.
 
 use crate::clock::{Clock, MonotonicClock};
 use crate::config::Config;
-use crate::control::{ControlCommand, ControlError, ControlServer, StatusSnapshot};
-use crate::executive::motion::MotionSample;
-use crate::executive::{ExecCommand, TickInputs, VehicleSnapshot};
+use crate::control::{ControlError, ControlServer};
+use crate::loop_core::{
+    AnyExecutive, Heartbeat, LinkCore, LinkView, LoopCore, LoopOut, LoopWiring, OperatorRequests,
+    StopAction,
+};
 use crate::mapping::map_channel;
 use crate::mission::MissionParams;
 use crate::params;
-use crate::reference::{Reference, ReferenceMailbox};
+use crate::reference::{Reference, ReferenceFrame, ReferenceMailbox};
 use crate::slot::LatestSlot;
-use crate::stack::{
-    health_of, offboard_state_of, AnyExecutive, FlightSummary, StackError, StackStatus,
-};
-use crate::stats::{LatencyStats, Stage};
-use crate::ulog::logger::{FlightLogger, LogError, LogSink, LoggerConfig};
-use firmware_io::{Health, Link, Offboard};
+use crate::stack::StackError;
+use crate::stats::LatencyStats;
+use crate::status::StatusSnapshot;
+use crate::summary::{FlightSummary, StackStatus};
+use crate::ulog::logger::{FlightLogger, LogError, LoggerConfig};
+use firmware_io::Link;
 use planner::Vec3;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
@@ -41,6 +52,10 @@ pub mod imagine;
 pub trait ReferenceSource: Send {
     /// Blocks until the next polyline (world ENU) or until `stop` is set (`None`: no more).
     fn next_polyline(&mut self, stop: &AtomicBool) -> Option<Vec<Vec3>>;
+    /// The frame the polylines are given in.
+    fn frame(&self) -> ReferenceFrame {
+        ReferenceFrame::Local
+    }
 }
 
 /// A source of point clouds (a depth driver).
@@ -52,14 +67,22 @@ pub trait PointCloudSource: Send {
 /// Recorded polylines, released one after the other with a delay before each.
 pub struct RecordedReferences {
     items: std::vec::IntoIter<(f64, Vec<Vec3>)>,
+    frame: ReferenceFrame,
 }
 
 impl RecordedReferences {
-    /// `(delay_s, polyline)` pairs, in order.
+    /// `(delay_s, polyline)` pairs, in order, in the autopilot's local frame.
     pub fn new(items: Vec<(f64, Vec<Vec3>)>) -> RecordedReferences {
         RecordedReferences {
             items: items.into_iter(),
+            frame: ReferenceFrame::Local,
         }
+    }
+
+    /// The same, given in `frame` (e.g. relative to the mission-start pose).
+    pub fn in_frame(mut self, frame: ReferenceFrame) -> RecordedReferences {
+        self.frame = frame;
+        self
     }
 }
 
@@ -78,6 +101,9 @@ impl ReferenceSource for RecordedReferences {
     fn next_polyline(&mut self, stop: &AtomicBool) -> Option<Vec<Vec3>> {
         let (delay_s, p) = self.items.next()?;
         sleep_or_stop(delay_s, stop).then_some(p)
+    }
+    fn frame(&self) -> ReferenceFrame {
+        self.frame
     }
 }
 
@@ -113,6 +139,15 @@ pub struct FlyOptions {
     /// ticking and publishing, as a hung planner would. The link thread must then stop the
     /// setpoint stream and report CRITICAL.
     pub fault_hang_loop_after_s: Option<f64>,
+    /// Give up when no autopilot heartbeat arrived within this long (`None`: wait forever).
+    pub wait_autopilot_s: Option<f64>,
+    /// What the first SIGINT/SIGTERM in the air commands (`[failsafe] on_signal`).
+    pub on_signal: StopAction,
+    /// Print a one-line status every second (phase, PX4 mode, position, speed, distance to go).
+    pub progress: bool,
+    /// Called first thing on each thread the run starts, with its name (`planner`, `link`, ...):
+    /// for tests that count allocations per thread.
+    pub thread_hook: Option<fn(&'static str)>,
 }
 
 impl Default for FlyOptions {
@@ -129,6 +164,10 @@ impl Default for FlyOptions {
             write_log: true,
             control: true,
             fault_hang_loop_after_s: None,
+            wait_autopilot_s: None,
+            on_signal: StopAction::Land,
+            progress: false,
+            thread_hook: None,
         }
     }
 }
@@ -160,46 +199,28 @@ pub enum FlyError {
     /// The imagination (inference worker, models, frames) could not be set up.
     #[error("imagination: {0}")]
     Imagination(#[from] imagine::ImaginationError),
+    /// The planner refused its parameters.
+    #[error("planner: {0}")]
+    Planner(#[from] planner::PlannerError),
 }
 
 mod link;
+mod supervise;
 use link::link_thread;
 
-static SIGNALLED: AtomicBool = AtomicBool::new(false);
+static SIGNALS: AtomicU32 = AtomicU32::new(0);
 
 extern "C" fn on_signal(_sig: libc::c_int) {
-    SIGNALLED.store(true, Ordering::Release);
+    SIGNALS.fetch_add(1, Ordering::AcqRel);
 }
 
 fn install_signal_handlers() {
     let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only stores into a static atomic, which is async-signal-safe.
+    // SAFETY: the handler only adds to a static atomic, which is async-signal-safe.
     unsafe {
         libc::signal(libc::SIGINT, handler);
         libc::signal(libc::SIGTERM, handler);
     }
-}
-
-/// What the link thread publishes.
-#[derive(Debug, Clone, Copy, Default)]
-struct LinkView {
-    snapshot: Option<VehicleSnapshot>,
-    link_last_heard_ns: Option<u64>,
-    offboard: Option<firmware_io::Phase>,
-    armed: bool,
-    landed: bool,
-    /// The link's counters, for `status`.
-    stats: firmware_io::LinkStats,
-}
-
-/// What the loop publishes each tick.
-#[derive(Debug, Clone, Copy)]
-struct LoopOut {
-    tick_seq: u64,
-    tick_ns: u64,
-    setpoint: Option<MotionSample>,
-    health: Health,
-    land_seq: u64,
 }
 
 struct Shared {
@@ -208,23 +229,25 @@ struct Shared {
     link_view: LatestSlot<LinkView>,
     loop_out: LatestSlot<LoopOut>,
     status: Arc<LatestSlot<StatusSnapshot>>,
-    mailbox: Arc<ReferenceMailbox>,
-    inference_beat_ns: AtomicU64,
-    worker_stats: Option<Arc<inference::worker::WorkerStats>>,
-    tick_period_ns: u64,
-    /// Instructions from the control socket to the `imagination` thread (`None`: no worker).
-    instruct_tx: Option<crossbeam::channel::Sender<(u64, String)>>,
     /// Id of the instruction last submitted for imagination (0: none).
-    instruction_id: AtomicU64,
+    instruction_id: Arc<AtomicU64>,
+    thread_hook: Option<fn(&'static str)>,
 }
 
 fn spawn<T: Send + 'static>(
+    sh: &Arc<Shared>,
     name: &'static str,
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<JoinHandle<T>, FlyError> {
+    let hook = sh.thread_hook;
     std::thread::Builder::new()
         .name(name.into())
-        .spawn(f)
+        .spawn(move || {
+            if let Some(h) = hook {
+                h(name);
+            }
+            f()
+        })
         .map_err(|e| FlyError::Thread(name, e.to_string()))
 }
 
@@ -232,37 +255,25 @@ fn us(ns: u64) -> u64 {
     ns / 1000
 }
 
-struct LoopResult {
-    status: StackStatus,
-    latency: LatencyStats,
-    sched_warnings: Vec<String>,
-}
-
 struct LoopParts {
-    exec: AnyExecutive,
+    core: LoopCore,
     map_view: crate::mapping::MapView,
-    inbox: Option<crate::control::ControlInbox>,
-    sink: Option<LogSink>,
     realtime_priority: u8,
     cpu_core: i32,
-    watch_inference: bool,
-    deadline_slack_ns: u64,
     spin_guard_ns: u64,
+    tick_period_ns: u64,
     hang_at_ns: Option<u64>,
 }
 
+struct LoopResult {
+    core: LoopCore,
+    sched_warnings: Vec<String>,
+}
+
+/// The `planner` thread: the tick core at absolute deadlines.
 fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
     let sched = crate::sched::make_realtime(p.realtime_priority, p.cpu_core);
-    let mut latency = LatencyStats::new();
-    let mut reference_buf = Reference::placeholder();
-    let (mut seen, mut land_seq, mut tick_seq, mut lateness_misses) = (0u64, 0u64, 0u64, 0u64);
-    let mut pending_use: Option<(u64, u64)> = None;
-    let mut last_state_stamp = 0u64;
-    let mut logged_reference_seq = None;
-    let mut final_since: Option<u64> = None;
-    let mut land_requested = false;
-    let period = sh.tick_period_ns;
-    let mut last_out = None;
+    let period = p.tick_period_ns;
     let mut next = sh.clock.now_ns() + period;
     while !sh.stop.load(Ordering::Acquire) {
         sh.clock.sleep_until_spin_ns(next, p.spin_guard_ns);
@@ -274,134 +285,15 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
             }
             break;
         }
-        let late = wake.saturating_sub(next);
-        latency.record_ns(Stage::TickLateness, late);
-        if late > p.deadline_slack_ns {
-            lateness_misses += 1;
-        }
         let view = sh.link_view.read().map(|s| s.value).unwrap_or_default();
-        if sh.mailbox.take_newer(&mut seen, &mut reference_buf) {
-            p.exec.offer_reference(&reference_buf, wake);
-            pending_use = Some((reference_buf.seq, reference_buf.published_ns));
-        }
         p.map_view.refresh();
-        if let Some(inbox) = &p.inbox {
-            if let Some(cmd) = inbox.try_recv() {
-                match cmd {
-                    ControlCommand::Land => land_requested = true,
-                    ControlCommand::Hold => crate::stack::exec_hold(&mut p.exec, wake),
-                    ControlCommand::Instruct { id, text } => match &sh.instruct_tx {
-                        // hands the text on without waiting; a full queue drops it (logged)
-                        Some(tx) => {
-                            if tx.try_send((id, text)).is_err() {
-                                tracing::warn!(id, "instruction dropped: imagination busy");
-                            }
-                        }
-                        None => tracing::warn!(
-                            id,
-                            "instruction ignored: no inference worker ([inference] enabled = false)"
-                        ),
-                    },
-                }
-            }
-        }
-        let beat = if p.watch_inference {
-            let t = match &sh.worker_stats {
-                Some(w) => w.heartbeat_ns.load(Ordering::Acquire),
-                None => sh.inference_beat_ns.load(Ordering::Acquire),
-            };
-            match t {
-                0 => None,
-                t => Some(t),
-            }
-        } else {
-            Some(wake)
-        };
-        let inputs = TickInputs {
-            state: view.snapshot,
-            field: p.map_view.map(),
-            link_last_heard_ns: view.link_last_heard_ns,
-            offboard: view
-                .offboard
-                .map_or(crate::failsafe::OffboardState::Engaging, offboard_state_of),
-            armed: view.armed,
-            landed: view.landed,
-            inference_heartbeat_ns: beat,
-            land_requested,
-        };
-        let out = p.exec.tick(wake, &inputs);
-        tick_seq += 1;
-        if out.command == Some(ExecCommand::Land) {
-            land_seq += 1;
-            land_requested = false;
-        }
-        sh.loop_out.publish(LoopOut {
-            tick_seq,
-            tick_ns: wake,
-            setpoint: out.setpoint,
-            health: health_of(out.failsafe.mode, out.phase),
-            land_seq,
-        });
-        let ts = us(wake);
-        if let Some(r) = out.replan {
-            latency.record_ns(Stage::Replan, r.duration_ns);
-            if let Some((seq, published)) = pending_use {
-                if r.reference_seq == seq
-                    && r.result == crate::executive::backend::PlanResult::Accepted
-                {
-                    latency.record_ns(Stage::PolylineArrivalToUse, wake.saturating_sub(published));
-                    pending_use = None;
-                }
-            }
-            if let Some(sink) = &p.sink {
-                crate::ulog::tick::push_replan_timing(sink, ts, &r);
-            }
-        }
-        if let Some(sink) = &p.sink {
-            if let Some(s) = view.snapshot.filter(|s| s.stamp_ns != last_state_stamp) {
-                last_state_stamp = s.stamp_ns;
-                crate::ulog::tick::push_vehicle_state(sink, &s);
-            }
-            crate::ulog::tick::push_setpoint_and_event(sink, ts, &out, tick_seq % 2 == 0);
-            crate::ulog::tick::push_plan_records(
-                sink,
-                ts,
-                &p.exec,
-                &mut logged_reference_seq,
-                &out,
-            );
-        }
-        let c = p.exec.counters();
-        sh.status.publish(StatusSnapshot {
-            time_ns: wake,
-            mode: out.failsafe.mode,
-            offboard: inputs.offboard,
-            armed: view.armed,
-            p_enu_m: view
-                .snapshot
-                .map_or([0.0; 3], |s| [s.p_enu_m.x, s.p_enu_m.y, s.p_enu_m.z]),
-            v_enu_mps: view
-                .snapshot
-                .map_or([0.0; 3], |s| [s.v_enu_mps.x, s.v_enu_mps.y, s.v_enu_mps.z]),
-            ticks: c.ticks,
-            deadline_misses: lateness_misses,
-            replans: c.replans,
-            budget_misses: c.deadline_misses,
-            polylines_received: c.references,
-            instruction_id: sh.instruction_id.load(Ordering::Acquire),
-            log_write_failed: p.sink.as_ref().is_some_and(|s| s.write_failed()),
-            imagination_off: sh.instruct_tx.is_none(),
-            link: view.stats,
-        });
-        last_out = Some(out);
-        latency.record_ns(Stage::Tick, sh.clock.now_ns().saturating_sub(wake));
-        // the mission ended: keep streaming 1 s so the vehicle settles, then stop the run
-        if out.phase.is_final() {
-            let since = *final_since.get_or_insert(wake);
-            if wake.saturating_sub(since) > 1_000_000_000 {
-                sh.stop.store(true, Ordering::Release);
-            }
-        }
+        let out = p.core.tick(
+            wake,
+            &view,
+            p.map_view.map(),
+            Some(wake.saturating_sub(next)),
+        );
+        sh.loop_out.publish(out);
         next += period;
         let now = sh.clock.now_ns();
         if now > next + period {
@@ -409,37 +301,28 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
             next = now + period - (now - next) % period;
         }
     }
-    let counters = p.exec.counters();
     LoopResult {
-        status: StackStatus {
-            now_ns: sh.clock.now_ns(),
-            phase: p.exec.phase(),
-            offboard: firmware_io::Phase::Idle,
-            failsafe: p.exec.failsafe_mode(),
-            counters,
-            setpoints_sent: 0,
-            commands_sent: 0,
-            link: firmware_io::LinkStats::default(),
-            mapping: Default::default(),
-            vehicle: sh.link_view.read().and_then(|s| s.value.snapshot),
-            last_setpoint: last_out.and_then(|o| o.setpoint),
-            last_replan: last_out.and_then(|o| o.replan),
-        },
-        latency,
+        core: p.core,
         sched_warnings: sched.warnings,
     }
 }
 
-/// Flies `cfg`: starts the threads (see the module doc), waits for a signal, the mission's end
-/// or `opts.max_duration_s`, stops everything, prints the latency histograms and writes them to
-/// the flight log.
+/// Flies `cfg`: starts the threads (see the module doc), supervises the run until it ends (see
+/// "How a run ends"), stops everything and writes the latency histograms to the flight log.
+/// The summary's `outcome` says how it ended.
 ///
 /// # Errors
 /// A component refused its configuration, the log or the control socket could not be created,
 /// or a thread could not be started or panicked.
 pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     install_signal_handlers();
-    SIGNALLED.store(false, Ordering::Release);
+    SIGNALS.store(0, Ordering::Release);
+    if cfg.loop_.realtime_priority > 0 {
+        // page faults must not stall the loop: everything mapped now stays in RAM
+        if let Err(e) = crate::sched::lock_memory() {
+            tracing::warn!("{e}");
+        }
+    }
     let clock = MonotonicClock::new();
     let t_start = clock.now_ns();
     let dyn_clock: Arc<dyn Clock> = Arc::new(clock);
@@ -447,6 +330,7 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     if let Some(url) = &opts.link_url {
         link_cfg.url = url.clone();
     }
+    let url = link_cfg.url.clone();
     let link = Link::open(link_cfg).map_err(StackError::from)?;
     let (mut map_builder, map_view) =
         map_channel(params::map_config(cfg)).map_err(StackError::from)?;
@@ -478,27 +362,17 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
             stats: im.handle.stats().clone(),
         });
     }
+    let status = Arc::new(LatestSlot::new(StatusSnapshot::default()));
+    let instruction_id = Arc::new(AtomicU64::new(0));
+    let inference_beat = Arc::new(AtomicU64::new(0));
     let sh = Arc::new(Shared {
         stop: AtomicBool::new(false),
         clock,
         link_view: LatestSlot::new(LinkView::default()),
-        loop_out: LatestSlot::new(LoopOut {
-            tick_seq: 0,
-            tick_ns: t_start,
-            setpoint: None,
-            health: Health::Boot,
-            land_seq: 0,
-        }),
-        status: Arc::new(LatestSlot::new(StatusSnapshot::default())),
-        mailbox: opts
-            .inference
-            .as_ref()
-            .map_or_else(|| Arc::new(ReferenceMailbox::new()), |i| i.mailbox.clone()),
-        inference_beat_ns: AtomicU64::new(0),
-        worker_stats: opts.inference.as_ref().map(|i| i.stats.clone()),
-        tick_period_ns: params::tick_period_ns(cfg),
-        instruct_tx,
-        instruction_id: AtomicU64::new(0),
+        loop_out: LatestSlot::new(LoopOut::initial(t_start)),
+        status: status.clone(),
+        instruction_id: instruction_id.clone(),
+        thread_hook: opts.thread_hook,
     });
     let (logger, sink) = if opts.write_log {
         let (l, s) = FlightLogger::start(LoggerConfig::from_config(cfg, us(t_start))?)?;
@@ -507,49 +381,67 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
         (None, None)
     };
     let (control, inbox) = if opts.control {
-        let (c, i) = ControlServer::start(&cfg.control.socket_path, sh.status.clone(), 16)?;
+        let (c, i) = ControlServer::start(&cfg.control.socket_path, status.clone(), 16)?;
         (Some(c), Some(i))
     } else {
         (None, None)
     };
-    let watch_inference =
-        opts.inference.is_some() || (opts.references.is_some() && cfg.inference.enabled);
+    let heartbeat = match &opts.inference {
+        Some(i) => Heartbeat::Worker(i.stats.clone()),
+        None if opts.references.is_some() && cfg.inference.enabled => {
+            Heartbeat::Atomic(inference_beat.clone())
+        }
+        None => Heartbeat::Always,
+    };
+    let operator = Arc::new(OperatorRequests::default());
+    let wiring = LoopWiring {
+        mailbox: opts
+            .inference
+            .as_ref()
+            .map_or_else(|| Arc::new(ReferenceMailbox::new()), |i| i.mailbox.clone()),
+        heartbeat,
+        inbox,
+        instruct_tx,
+        instruction_id,
+        operator: operator.clone(),
+        sink: sink.clone(),
+        status: Some(status.clone()),
+        deadline_slack_ns: 200_000,
+    };
+    let mailbox = wiring.mailbox.clone();
     let references = if opts.inference.is_some() {
         None
     } else {
         opts.references
     };
     let parts = LoopParts {
-        exec,
+        core: LoopCore::new(cfg, exec, dyn_clock.clone(), wiring),
         map_view,
-        inbox,
-        sink: sink.clone(),
         realtime_priority: cfg.loop_.realtime_priority,
         cpu_core: cfg.loop_.cpu_core,
-        watch_inference,
-        deadline_slack_ns: 200_000,
         spin_guard_ns: params::spin_guard_ns(cfg),
+        tick_period_ns: params::tick_period_ns(cfg),
         hang_at_ns: opts
             .fault_hang_loop_after_s
             .map(|s| t_start + (s.max(0.0) * 1e9) as u64),
     };
+    tracing::info!("waiting for the autopilot on {url}");
     let s = sh.clone();
-    let planner = spawn("planner", move || planner_thread(s, parts))?;
+    let planner = spawn(&sh, "planner", move || planner_thread(s, parts))?;
     let s = sh.clone();
-    let offboard = Offboard::new(params::offboard_config(cfg));
-    let every = params::setpoint_every_ticks(cfg);
+    let link_core = LinkCore::new(link, cfg, true, t_start);
     let link_priority = cfg.loop_.realtime_priority.saturating_sub(1);
-    let link_h = spawn("link", move || {
+    let link_h = spawn(&sh, "link", move || {
         // SCHED_FIFO just below the planner loop (when permitted), not pinned
         if link_priority > 0 {
             crate::sched::make_realtime(link_priority, -1);
         }
-        link_thread(s, link, offboard, every)
+        link_thread(&s, link_core)
     })?;
     let mapping = match opts.point_clouds {
         Some(mut src) => {
             let s = sh.clone();
-            Some(spawn("mapping", move || {
+            Some(spawn(&sh, "mapping", move || {
                 while let Some((points, origin)) = src.next_cloud(&s.stop) {
                     map_builder.push_point_cloud(&points, &origin);
                 }
@@ -561,17 +453,19 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     let inference = match references {
         Some(mut src) => {
             let s = sh.clone();
-            Some(spawn("inference", move || {
+            let beat = inference_beat.clone();
+            Some(spawn(&sh, "inference", move || {
                 crate::sched::make_background(19);
                 let mut seq = 0u64;
+                let frame = src.frame();
                 while let Some(points) = src.next_polyline(&s.stop) {
                     let now = s.clock.now_ns();
                     seq += 1;
                     match Reference::new(&points, now, seq) {
-                        Ok(r) => s.mailbox.publish(r, now),
+                        Ok(r) => mailbox.publish(r.in_frame(frame), now),
                         Err(e) => tracing::warn!("reference refused: {e}"),
                     }
-                    s.inference_beat_ns.store(now, Ordering::Release);
+                    beat.store(now, Ordering::Release);
                 }
             })?)
         }
@@ -580,7 +474,7 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     let imagination = match (opts.imagination, instruct_rx) {
         (Some(im), Some(rx)) => {
             let s = sh.clone();
-            Some(spawn("imagination", move || {
+            Some(spawn(&sh, "imagination", move || {
                 let imagine::Imagination {
                     handle,
                     mut frames,
@@ -594,19 +488,25 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
         }
         _ => None,
     };
-    let deadline = opts
-        .max_duration_s
-        .map(|d| t_start + (d.max(0.0) * 1e9) as u64);
-    while !sh.stop.load(Ordering::Acquire) {
-        if SIGNALLED.load(Ordering::Acquire) || deadline.is_some_and(|d| clock.now_ns() >= d) {
-            sh.stop.store(true, Ordering::Release);
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let sup = supervise::Supervisor {
+        sh: &sh,
+        operator: &operator,
+        signals: &SIGNALS,
+        t_start_ns: t_start,
+        deadline_ns: opts
+            .max_duration_s
+            .map(|d| t_start + (d.max(0.0) * 1e9) as u64),
+        wait_autopilot_ns: opts.wait_autopilot_s.map(|s| (s.max(0.0) * 1e9) as u64),
+        on_signal: opts.on_signal,
+        progress: opts.progress,
+        url: &url,
+    };
+    let outcome = sup.run();
+    sh.stop.store(true, Ordering::Release);
     let loop_res = planner
         .join()
         .map_err(|_| FlyError::Thread("planner", "panicked".into()))?;
-    let link_res = link_h
+    let link_core = link_h
         .join()
         .map_err(|_| FlyError::Thread("link", "panicked".into()))?;
     let map_stats = match mapping {
@@ -631,18 +531,30 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     if let Some(c) = control {
         c.shutdown();
     }
-    let mut latency = loop_res.latency;
-    latency.merge(&link_res.rtt);
-    let mut status = loop_res.status;
-    status.offboard = link_res.offboard;
-    status.setpoints_sent = link_res.setpoints_sent;
-    status.commands_sent = link_res.commands_sent;
-    status.link = link_res.link;
-    status.mapping = map_stats;
+    let core = loop_res.core;
+    let totals = link_core.totals();
+    let e = core.exec();
+    let status = StackStatus {
+        now_ns: clock.now_ns(),
+        phase: e.phase(),
+        offboard: totals.offboard,
+        failsafe: e.failsafe_mode(),
+        counters: e.counters(),
+        setpoints_sent: totals.setpoints_sent,
+        commands_sent: totals.commands_sent,
+        link: totals.link,
+        mapping: map_stats,
+        vehicle: core.last_view().snapshot,
+        last_setpoint: core.last_setpoint(),
+        last_replan: core.last_replan(),
+    };
+    let mut latency: LatencyStats = core.into_latency();
+    latency.merge(link_core.round_trips());
     let mut summary = FlightSummary {
         status,
         latency,
         log_error: None,
+        outcome: Some(outcome),
     };
     // The caller prints the summary (once); the scheduling warnings belong to this run.
     for w in &loop_res.sched_warnings {

@@ -1,5 +1,6 @@
-//! The flight-log records of one executive tick, built the same way by both drivers (`fly` and
-//! the lockstep [`crate::stack::Stack`] used by `hil`). Allocation-free: fixed-size records.
+//! The flight-log records of one executive tick, pushed by the tick core
+//! ([`crate::loop_core::LoopCore`]) that both drivers run (`fly` and the lockstep
+//! [`crate::stack::Stack`] used by `hil`). Allocation-free: fixed-size records.
 
 use super::logger::LogSink;
 use super::{
@@ -106,29 +107,5 @@ pub fn push_reference(sink: &LogSink, timestamp_us: u64, polyline_id: u32, point
             count: c.len() as u8,
             points_enu_m: padded(c),
         }));
-    }
-}
-
-/// What the drivers log after a tick beyond the setpoint: the reference in force when it is not
-/// the one logged last (`logged_reference_seq`, updated), and the trajectory when the tick's
-/// replan was accepted. Both drivers call this, so `fly` and `sim` logs carry the same topics.
-pub(crate) fn push_plan_records(
-    sink: &LogSink,
-    timestamp_us: u64,
-    exec: &crate::stack::AnyExecutive,
-    logged_reference_seq: &mut Option<u64>,
-    out: &TickOutput,
-) {
-    if let Some(r) = exec.reference() {
-        if *logged_reference_seq != Some(r.seq) {
-            *logged_reference_seq = Some(r.seq);
-            push_reference(sink, timestamp_us, r.seq as u32, r.points());
-        }
-    }
-    if out.replan.is_some_and(|r| r.result == PlanResult::Accepted) {
-        if let Some((t0_ns, cps, dt)) = exec.active_spline() {
-            let id = exec.counters().replans_accepted as u32;
-            push_trajectory(sink, timestamp_us, id, t0_ns / 1000, dt, cps);
-        }
     }
 }
