@@ -25,9 +25,10 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
-    /// Log filter (tracing syntax), e.g. `info`, `debug`, `realtime=debug`.
-    #[arg(long, global = true, default_value = "warn")]
-    log: String,
+    /// Log filter (tracing syntax), e.g. `info`, `debug`, `realtime=debug`. Default: `info` for
+    /// `fly` (the console says what the vehicle is doing), `warn` for the other commands.
+    #[arg(long, global = true)]
+    log: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -40,15 +41,18 @@ enum Command {
     /// take-off, follow the imagined path around an obstacle the camera never saw, land.
     Sim(SimArgs),
     /// Fly a real PX4 (SITL over UDP, or a flight controller over serial) with a deployment file.
-    Fly {
-        /// Deployment file, e.g. configs/px4_sitl.toml or configs/orin_nx.toml.
-        #[arg(long)]
-        config: PathBuf,
-        /// A scenario file whose imagined polyline is used as the reference (otherwise the
-        /// reference comes from inference or the control socket).
-        #[arg(long)]
-        scenario: Option<PathBuf>,
-    },
+    ///
+    /// Waits for the autopilot's heartbeat (console: "waiting for the autopilot on <url>"),
+    /// streams setpoints, switches PX4 to OFFBOARD, arms, takes off, follows the reference and
+    /// lands; exits once PX4 has disarmed. The first Ctrl-C (SIGINT) or SIGTERM in the air lands
+    /// where the vehicle is (`[failsafe] on_signal`, or `hold`) and keeps streaming until it has
+    /// landed and disarmed; a second one exits at once. See docs/px4.md.
+    ///
+    /// Exit status: 0 mission completed and landed; 1 runtime error; 2 usage or config error;
+    /// 3 autopilot never found within --wait-autopilot-s; 4 autopilot lost in flight; 5 mission
+    /// aborted by a failsafe (PX4 or the pilot left OFFBOARD); 6 stopped by a signal after a safe
+    /// stop; 7 stopped at once by a second signal; 8 --max-duration-s reached.
+    Fly(FlyArgs),
     /// Check a deployment file as `fly` would: the schema (every key's type, unit and range;
     /// TOML errors with line and column), then every start-up check (link URL and ports, the
     /// signing key and its mode, the log and socket folders, the map's memory against its limit,
@@ -201,6 +205,46 @@ struct SimArgs {
     /// Talk to the simulated PX4 over a pty pair (the serial path, via socat) instead of UDP.
     #[arg(long)]
     pty: bool,
+}
+
+#[derive(clap::Args)]
+struct FlyArgs {
+    /// Deployment file, e.g. configs/px4_sitl.toml or configs/orin_nx.toml.
+    #[arg(long)]
+    config: PathBuf,
+    /// A scenario file whose imagined polyline is the reference, placed relative to the
+    /// vehicle's pose at mission start (unless the file says `frame = "local"`); otherwise the
+    /// reference comes from inference and the control socket's `instruct`.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Give up (exit 3) when no autopilot heartbeat arrived within this long, s. Default: wait.
+    #[arg(long, value_name = "S")]
+    wait_autopilot_s: Option<f64>,
+    /// Stop (exit 8) after this long, s, whatever the mission is doing (tests, bench flights).
+    #[arg(long, value_name = "S")]
+    max_duration_s: Option<f64>,
+    /// Print a one-line status every second (default when stdout is a terminal).
+    #[arg(long)]
+    progress: bool,
+    /// Replace `[link].url` (e.g. `udpin:127.0.0.1:14541` for a second SITL instance).
+    #[arg(long, value_name = "URL")]
+    link_url: Option<String>,
+}
+
+/// An error of the user's input (config, scenario, arguments): exit status 2.
+#[derive(Debug)]
+struct UsageError(anyhow::Error);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", error_line(&self.0))
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+fn usage<T>(r: Result<T>) -> Result<T> {
+    r.map_err(|e| UsageError(e).into())
 }
 
 fn workspace_path(p: &std::path::Path) -> PathBuf {
@@ -518,30 +562,68 @@ fn cmd_px4_response(data: PathBuf) -> Result<()> {
     Ok(())
 }
 
-fn cmd_fly(config: PathBuf, scenario: Option<PathBuf>) -> Result<()> {
-    let cfg = realtime::config::Config::load(&workspace_path(&config))?;
+fn cmd_fly(a: FlyArgs) -> Result<u8> {
+    use std::io::IsTerminal;
+    let config = a.config;
+    let cfg = usage(
+        realtime::config::Config::load(&workspace_path(&config)).map_err(anyhow::Error::from),
+    )?;
     // The checks `check-config` prints, before anything is opened.
     if let Some(e) = realtime::preflight::first_error(&realtime::preflight::checks(&cfg)) {
-        bail!(
+        return Err(UsageError(anyhow::anyhow!(
             "{}: {e} (imagineuav check-config {} lists every check)",
             config.display(),
             config.display()
-        );
+        ))
+        .into());
     }
-    let mut opts = realtime::fly::FlyOptions::default();
-    if let Some(f) = scenario {
-        let s = hil::scenario::Scenario::load(&workspace_path(&f))?;
-        let poly = hil::scenario::imagined_polyline(&s).ok_or_else(|| {
-            anyhow::anyhow!(
+    for (name, v) in [
+        ("--wait-autopilot-s", a.wait_autopilot_s),
+        ("--max-duration-s", a.max_duration_s),
+    ] {
+        if v.is_some_and(|s| !(s.is_finite() && s >= 0.0)) {
+            return Err(UsageError(anyhow::anyhow!(
+                "{name}: must be a finite number of seconds >= 0"
+            ))
+            .into());
+        }
+    }
+    if a.scenario.is_none() && !cfg.inference.enabled {
+        // Flying anyway would take off and hover at the take-off height with nothing to follow
+        // (and `instruct` could not change that): refuse before anything is opened.
+        return Err(UsageError(anyhow::anyhow!(
+            "nothing to fly: no --scenario and [inference] enabled = false in {}; give a \
+             scenario (e.g. --scenario scenarios/land_ahead.toml) or enable the inference worker",
+            config.display()
+        ))
+        .into());
+    }
+    let mut opts = realtime::fly::FlyOptions {
+        wait_autopilot_s: a.wait_autopilot_s,
+        max_duration_s: a.max_duration_s,
+        progress: a.progress || std::io::stdout().is_terminal(),
+        link_url: a.link_url,
+        on_signal: realtime::loop_core::StopAction::from_config(&cfg),
+        ..realtime::fly::FlyOptions::default()
+    };
+    if let Some(f) = a.scenario {
+        let s =
+            usage(hil::scenario::Scenario::load(&workspace_path(&f)).map_err(anyhow::Error::from))?;
+        let (poly, frame) = s.fly_reference().ok_or_else(|| {
+            UsageError(anyhow::anyhow!(
                 "scenario {}: only polyline imagination can be flown with --scenario",
                 s.name
-            )
+            ))
         })?;
-        let start = s.start_enu_m();
-        let local: Vec<planner::Vec3> = poly.iter().map(|p| p - start).collect();
-        opts.references = Some(Box::new(realtime::fly::RecordedReferences::new(vec![(
-            0.0, local,
-        )])));
+        let frame = match frame {
+            hil::scenario::ScenarioFrame::Local => realtime::reference::ReferenceFrame::Local,
+            hil::scenario::ScenarioFrame::MissionStart => {
+                realtime::reference::ReferenceFrame::MissionStart
+            }
+        };
+        opts.references = Some(Box::new(
+            realtime::fly::RecordedReferences::new(vec![(0.0, poly)]).in_frame(frame),
+        ));
         opts.mission.takeoff_altitude_m = s.start.takeoff_alt_m;
     }
     let summary = realtime::fly::run(&cfg, opts)?;
@@ -549,14 +631,26 @@ fn cmd_fly(config: PathBuf, scenario: Option<PathBuf>) -> Result<()> {
     if let Some(e) = &summary.log_error {
         bail!("the flight log failed during the flight: {e}");
     }
-    Ok(())
+    let outcome = summary
+        .outcome
+        .unwrap_or(realtime::summary::Outcome::Completed);
+    if outcome == realtime::summary::Outcome::Completed {
+        println!("{}", outcome.describe());
+    } else {
+        eprintln!(
+            "imagineuav: {} (exit {})",
+            outcome.describe(),
+            outcome.exit_code()
+        );
+    }
+    Ok(outcome.exit_code())
 }
 
-fn run(cli: Cli) -> Result<()> {
+fn run(cli: Cli) -> Result<u8> {
     use realtime::control::Request;
-    match cli.command {
+    let done: Result<()> = match cli.command {
         Command::Sim(a) => cmd_sim(a),
-        Command::Fly { config, scenario } => cmd_fly(config, scenario),
+        Command::Fly(a) => return cmd_fly(a),
         Command::CheckConfig { config } => cmd_check_config(config),
         Command::Replay {
             logs,
@@ -590,13 +684,24 @@ fn run(cli: Cli) -> Result<()> {
             };
             let results = hil::faults::run_fault_suite(&opts);
             print!("{}", hil::faults::fault_table(&results));
-            let failed = results.iter().filter(|r| !r.passed).count();
+            let mut failed = results.iter().filter(|r| !r.passed).count();
+            let mut total = results.len();
+            // the process-level cases: this very binary as `fly`, against the simulated PX4
+            let exe = std::env::current_exe().context("the path of this imagineuav")?;
+            let fly: Vec<_> = hil::faults::fly_process::FlyCase::ALL
+                .iter()
+                .map(|&c| hil::faults::fly_process::run_fly_case(&exe, c))
+                .collect();
+            print!("{}", hil::faults::fly_case_table(&fly));
+            failed += fly.iter().filter(|r| !r.passed).count();
+            total += fly.len();
             if failed > 0 {
-                bail!("{failed} of {} fault cases failed", results.len());
+                bail!("{failed} of {total} fault cases failed");
             }
             Ok(())
         }
-    }
+    };
+    done.map(|()| 0)
 }
 
 /// The error and its causes on one line, each cause once: error types that already print their
@@ -615,17 +720,27 @@ fn error_line(e: &anyhow::Error) -> String {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_new(&cli.log)
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let default_log = if matches!(cli.command, Command::Fly(_)) {
+        "info"
+    } else {
+        "warn"
+    };
+    let filter = tracing_subscriber::EnvFilter::try_new(cli.log.as_deref().unwrap_or(default_log))
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_log));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_target(false)
         .init();
     match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("imagineuav: error: {}", error_line(&e));
-            ExitCode::FAILURE
+            if e.downcast_ref::<UsageError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

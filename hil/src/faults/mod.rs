@@ -22,6 +22,7 @@
 //! (CPU-hog case) but never asserted.
 
 mod cases;
+pub mod fly_process;
 pub mod log_check;
 
 pub use cases::fault_scenario;
@@ -344,5 +345,35 @@ pub fn fault_table(results: &[FaultResult]) -> String {
         }
         s.push('\n');
     }
+    s
+}
+
+/// The table of the process-level `fly` cases ([`fly_process`]): case, exit status, figure,
+/// outcome (the failed checks).
+pub fn fly_case_table(results: &[fly_process::FlyCaseResult]) -> String {
+    let mut s = String::from(
+        "| fly case (real binary, simulated PX4 over UDP) | exit | figure | outcome |\n|---|---|---|---|\n",
+    );
+    for r in results {
+        let outcome = if r.passed {
+            "PASS".to_string()
+        } else {
+            let failed: Vec<&str> = r
+                .checks
+                .iter()
+                .filter(|(_, ok)| !ok)
+                .map(|(w, _)| w.as_str())
+                .collect();
+            format!("FAIL: {}", failed.join("; "))
+        };
+        s.push_str(&format!(
+            "| {} | {} | {} | {} |\n",
+            r.case.name(),
+            r.exit_code.map_or("-".into(), |c| c.to_string()),
+            r.figure,
+            outcome
+        ));
+    }
+    s.push('\n');
     s
 }

@@ -1,0 +1,676 @@
+//! Fault cases of the real `imagineuav fly` as a process: the binary started as a user starts
+//! it, against the simulated PX4 ([`crate::px4sim::spawn_realtime`], the behaviours of the real
+//! PX4 SITL flights in `shared/data/px4_sitl_fly`) over UDP on 127.0.0.1, with the fault done to
+//! it as it happens on a real vehicle: PX4 started late, killed, restarted in the air; SIGINT
+//! and SIGTERM in the air, a second signal; `instruct` to a `fly` without an inference worker.
+//!
+//! ## Overview
+//! [`FlyRig`] writes a deployment file (`configs/sim.toml` on free loopback ports, the log and
+//! the control socket in a private temporary folder) and a short scenario (take off to 2 m,
+//! 4 m ahead, land), starts the simulated PX4 and the binary, samples the simulated vehicle every
+//! 20 ms and collects the exit status and both output streams. Each [`FlyCase`] says what it does
+//! to the flight and checks what the user would see: the exit status of the table in
+//! `docs/px4.md`, the console line, and what the vehicle did (never climbed after a signal,
+//! landed where it was, was never armed again after a restart, was disarmed when `fly` exited).
+//!
+//! Real time: each case takes 10-30 s of wall time (PX4's own timings: 1.5 s prestream, take-off,
+//! ~2 s auto-disarm after touchdown). Figures are wall-clock, so the limits leave room for a
+//! loaded 2-core machine (CI) and are stated with each check.
+
+use crate::px4sim::{spawn_realtime, RealtimeConfig, RealtimeHandle, RealtimeStatus, Transport};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlyCase {
+    /// The mission as it should go: exit 0 only once PX4 has disarmed; `control status` names
+    /// the mission phase and PX4's mode.
+    Nominal,
+    /// No autopilot at all, `--wait-autopilot-s 2`: exit 3 with one line saying so.
+    NoAutopilot,
+    /// PX4 starts 6 s after `fly`: the mission flies.
+    LateAutopilot,
+    /// PX4 killed in the air: exit 4, one line, within 1 s of the link-loss timeout.
+    AutopilotKilled,
+    /// PX4 restarted in the air (a fresh PX4 on the ground, disarmed, 1 s later): the mission
+    /// ends (exit 4 or 5) and the stack never arms the rebooted vehicle.
+    AutopilotRestart,
+    /// SIGINT at 2 m: lands where it is, never climbs, exit 6 once disarmed.
+    SigintInAir,
+    /// SIGTERM at 2 m: the same.
+    SigtermInAir,
+    /// A second SIGINT during the safe stop: exit 7 at once, with a warning.
+    SecondSignal,
+    /// `imagineuav instruct` to a `fly` flying a scenario (no inference worker): the client exits
+    /// 1 with the reason; the flight goes on.
+    InstructWithoutWorker,
+    /// Two flights on the same PX4: the second scenario is flown from where the vehicle stands
+    /// (not in PX4's absolute frame).
+    SecondFlightAnchored,
+}
+
+impl FlyCase {
+    /// Every case.
+    pub const ALL: [FlyCase; 10] = [
+        FlyCase::Nominal,
+        FlyCase::NoAutopilot,
+        FlyCase::LateAutopilot,
+        FlyCase::AutopilotKilled,
+        FlyCase::AutopilotRestart,
+        FlyCase::SigintInAir,
+        FlyCase::SigtermInAir,
+        FlyCase::SecondSignal,
+        FlyCase::InstructWithoutWorker,
+        FlyCase::SecondFlightAnchored,
+    ];
+
+    /// Short name (table, test names).
+    pub fn name(self) -> &'static str {
+        match self {
+            FlyCase::Nominal => "fly_nominal",
+            FlyCase::NoAutopilot => "fly_no_autopilot",
+            FlyCase::LateAutopilot => "fly_late_autopilot",
+            FlyCase::AutopilotKilled => "fly_autopilot_killed",
+            FlyCase::AutopilotRestart => "fly_autopilot_restart",
+            FlyCase::SigintInAir => "fly_sigint_in_air",
+            FlyCase::SigtermInAir => "fly_sigterm_in_air",
+            FlyCase::SecondSignal => "fly_second_signal",
+            FlyCase::InstructWithoutWorker => "fly_instruct_without_worker",
+            FlyCase::SecondFlightAnchored => "fly_second_flight_anchored",
+        }
+    }
+}
+
+/// What a case saw.
+#[derive(Debug, Clone)]
+pub struct FlyCaseResult {
+    /// The case.
+    pub case: FlyCase,
+    /// Every check held.
+    pub passed: bool,
+    /// Each check: what, and whether it held.
+    pub checks: Vec<(String, bool)>,
+    /// The exit status of the (last) `fly`.
+    pub exit_code: Option<i32>,
+    /// Its standard error.
+    pub stderr: String,
+    /// Its standard output.
+    pub stdout: String,
+    /// The figure of the case (e.g. seconds from the kill to the exit), for the table.
+    pub figure: String,
+}
+
+/// A simulated vehicle sample (wall time since the start of `fly`).
+#[derive(Debug, Clone, Copy)]
+pub struct Sample {
+    /// Wall time since `fly` started, s.
+    pub t_s: f64,
+    /// The simulated PX4's status.
+    pub status: RealtimeStatus,
+}
+
+impl Sample {
+    /// Height above the ground (NED z up), m.
+    pub fn alt_m(&self) -> f64 {
+        -self.status.p_ned_m[2]
+    }
+}
+
+fn free_udp_port() -> std::io::Result<u16> {
+    Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// A private folder for one case (removed on drop).
+struct CaseDir(PathBuf);
+
+impl CaseDir {
+    fn new(name: &str) -> std::io::Result<CaseDir> {
+        use std::os::unix::fs::DirBuilderExt;
+        static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let d = std::env::temp_dir().join(format!(
+            "imagineuav-{name}-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        ));
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&d)?;
+        Ok(CaseDir(d))
+    }
+}
+
+impl Drop for CaseDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The rig of one case: files, ports, the simulated PX4 and the running `fly`.
+pub struct FlyRig {
+    bin: PathBuf,
+    dir: CaseDir,
+    /// The deployment file.
+    pub config: PathBuf,
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// The control socket.
+    pub socket: PathBuf,
+    stack_port: u16,
+    px4_addr: Option<SocketAddr>,
+    /// The simulated PX4 (None while killed / before start).
+    pub px4: Option<RealtimeHandle>,
+    fly: Option<Child>,
+    fly_start: Instant,
+    /// Samples of the simulated vehicle.
+    pub samples: Vec<Sample>,
+}
+
+/// The scenario every case flies: take off to 2 m, 4 m ahead, land.
+pub const CASE_SCENARIO: &str = r#"name = "fly_case"
+category = "Land"
+instruction = "Fly four metres ahead and land."
+description = "the process-level fly cases' mission"
+
+[start]
+p_enu_m = [0.0, 0.0, 0.0]
+yaw_deg = 0.0
+takeoff_alt_m = 2.0
+
+[imagination]
+source = "polyline"
+points_enu_m = [[0.0, 0.0, 2.0], [0.5, 0.0, 2.0], [1.0, 0.0, 2.0], [1.5, 0.0, 2.0], [2.0, 0.0, 2.0], [2.5, 0.0, 2.0], [3.0, 0.0, 2.0], [3.5, 0.0, 2.0], [4.0, 0.0, 2.0]]
+
+[success]
+radius_m = 0.8
+max_time_s = 60.0
+"#;
+
+/// The case scenario's path length, m.
+pub const CASE_PATH_M: f64 = 4.0;
+
+impl FlyRig {
+    /// Files and ports for a case run by `bin` (the `imagineuav` binary).
+    ///
+    /// # Errors
+    /// The folder, the files or a port could not be had, or `configs/sim.toml` not found.
+    pub fn new(bin: &Path, name: &str) -> Result<FlyRig, String> {
+        let dir = CaseDir::new(name).map_err(|e| format!("temporary folder: {e}"))?;
+        let stack_port = free_udp_port().map_err(|e| format!("udp port: {e}"))?;
+        let sim_toml = realtime::paths::home_dir("configs")
+            .map_err(|e| e.to_string())?
+            .join("sim.toml");
+        let text = std::fs::read_to_string(&sim_toml)
+            .map_err(|e| format!("{}: {e}", sim_toml.display()))?;
+        let mut v: toml::Table = text
+            .parse()
+            .map_err(|e| format!("{}: {e}", sim_toml.display()))?;
+        let socket = dir.0.join("ctl").join("ctl.sock");
+        let set = |v: &mut toml::Table, sect: &str, key: &str, val: toml::Value| {
+            if let Some(toml::Value::Table(t)) = v.get_mut(sect) {
+                t.insert(key.into(), val);
+            }
+        };
+        set(
+            &mut v,
+            "link",
+            "url",
+            toml::Value::String(format!("udpin:127.0.0.1:{stack_port}")),
+        );
+        set(
+            &mut v,
+            "log",
+            "dir",
+            toml::Value::String(dir.0.join("logs").display().to_string()),
+        );
+        let mut control = toml::Table::new();
+        control.insert(
+            "socket_path".into(),
+            toml::Value::String(socket.display().to_string()),
+        );
+        v.insert("control".into(), toml::Value::Table(control));
+        let config = dir.0.join("fly.toml");
+        std::fs::write(&config, toml::to_string(&v).map_err(|e| e.to_string())?)
+            .map_err(|e| format!("{}: {e}", config.display()))?;
+        let scenario = dir.0.join("fly_case.toml");
+        std::fs::write(&scenario, CASE_SCENARIO).map_err(|e| format!("{e}"))?;
+        Ok(FlyRig {
+            bin: bin.to_path_buf(),
+            dir,
+            config,
+            scenario,
+            socket,
+            stack_port,
+            px4_addr: None,
+            px4: None,
+            fly: None,
+            fly_start: Instant::now(),
+            samples: Vec::new(),
+        })
+    }
+
+    /// Starts the simulated PX4 (`start_delay_s` after now), sending to the stack's port.
+    ///
+    /// # Errors
+    /// It could not bind.
+    pub fn start_px4(&mut self, start_delay_s: f64) -> Result<(), String> {
+        let local = self
+            .px4_addr
+            .unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], 0)));
+        let mut cfg = RealtimeConfig::px4_sitl(Transport::Udp {
+            local,
+            remote: SocketAddr::from(([127, 0, 0, 1], self.stack_port)),
+        });
+        cfg.start_delay_s = start_delay_s;
+        let h = spawn_realtime(cfg).map_err(|e| format!("simulated PX4: {e}"))?;
+        self.px4_addr = h.local_addr();
+        self.px4 = Some(h);
+        Ok(())
+    }
+
+    /// Kills the simulated PX4 (as SIGKILL: nothing more is sent).
+    pub fn kill_px4(&mut self) {
+        if let Some(h) = self.px4.take() {
+            let _ = h.kill();
+        }
+    }
+
+    /// Starts `imagineuav fly` with the case files and `extra` arguments.
+    ///
+    /// # Errors
+    /// The binary could not be started.
+    pub fn start_fly(&mut self, with_scenario: bool, extra: &[&str]) -> Result<(), String> {
+        let mut c = Command::new(&self.bin);
+        c.arg("fly").arg("--config").arg(&self.config);
+        if with_scenario {
+            c.arg("--scenario").arg(&self.scenario);
+        }
+        // Into files, not pipes: a pipe nobody reads until the exit fills (64 KiB) and blocks
+        // `fly`'s console writes, which would stall the process under test.
+        let out = std::fs::File::create(self.dir.0.join("stdout.txt"))
+            .map_err(|e| format!("stdout file: {e}"))?;
+        let err = std::fs::File::create(self.dir.0.join("stderr.txt"))
+            .map_err(|e| format!("stderr file: {e}"))?;
+        c.args(extra)
+            .env("IMAGINEUAV_NO_COLOR", "1")
+            .env("NO_COLOR", "1")
+            .stdin(Stdio::null())
+            .stdout(Stdio::from(out))
+            .stderr(Stdio::from(err));
+        let child = c
+            .spawn()
+            .map_err(|e| format!("{}: {e}", self.bin.display()))?;
+        self.fly = Some(child);
+        self.fly_start = Instant::now();
+        Ok(())
+    }
+
+    /// Seconds since `fly` started.
+    pub fn t_s(&self) -> f64 {
+        self.fly_start.elapsed().as_secs_f64()
+    }
+
+    /// Samples the vehicle every 20 ms until `until` holds for the newest sample, `fly` exits,
+    /// or `timeout_s` passes. Returns whether `until` held.
+    pub fn watch(&mut self, timeout_s: f64, mut until: impl FnMut(&Sample) -> bool) -> bool {
+        let end = Instant::now() + Duration::from_secs_f64(timeout_s);
+        while Instant::now() < end {
+            if let Some(h) = &self.px4 {
+                let s = Sample {
+                    t_s: self.t_s(),
+                    status: h.status(),
+                };
+                self.samples.push(s);
+                if until(&s) {
+                    return true;
+                }
+            }
+            if self.fly_exited() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        false
+    }
+
+    fn fly_exited(&mut self) -> bool {
+        self.fly
+            .as_mut()
+            .is_some_and(|c| c.try_wait().ok().flatten().is_some())
+    }
+
+    /// Sends `signal` (`INT`, `TERM`) to `fly`.
+    pub fn signal(&self, signal: &str) {
+        if let Some(c) = &self.fly {
+            let _ = Command::new("kill")
+                .arg(format!("-{signal}"))
+                .arg(c.id().to_string())
+                .status();
+        }
+    }
+
+    /// Waits up to `timeout_s` for `fly` to exit (sampling the vehicle meanwhile); kills it
+    /// after that. Returns (exit status, stdout, stderr, seconds since start at exit).
+    pub fn wait_fly(&mut self, timeout_s: f64) -> (Option<i32>, String, String, f64) {
+        self.watch(timeout_s, |_| false);
+        let Some(mut c) = self.fly.take() else {
+            return (None, String::new(), String::new(), 0.0);
+        };
+        let t = self.t_s();
+        let status = match c.try_wait() {
+            Ok(Some(s)) => s.code(),
+            _ => {
+                let _ = c.kill();
+                let _ = c.wait();
+                None
+            }
+        };
+        let out = std::fs::read_to_string(self.dir.0.join("stdout.txt")).unwrap_or_default();
+        let err = std::fs::read_to_string(self.dir.0.join("stderr.txt")).unwrap_or_default();
+        (status, out, err, t)
+    }
+
+    /// Runs `imagineuav <args>` to completion (the control client).
+    pub fn client(&self, args: &[&str]) -> (Option<i32>, String) {
+        match Command::new(&self.bin).args(args).output() {
+            Ok(o) => (
+                o.status.code(),
+                format!(
+                    "{}{}",
+                    String::from_utf8_lossy(&o.stdout),
+                    String::from_utf8_lossy(&o.stderr)
+                ),
+            ),
+            Err(e) => (None, e.to_string()),
+        }
+    }
+
+    /// The folder of the case.
+    pub fn dir(&self) -> &Path {
+        &self.dir.0
+    }
+}
+
+impl Drop for FlyRig {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.fly.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+struct Checks(Vec<(String, bool)>);
+
+impl Checks {
+    fn check(&mut self, what: impl Into<String>, ok: bool) {
+        self.0.push((what.into(), ok));
+    }
+}
+
+/// Height reached at or after `t_s`, m.
+fn max_alt_after(samples: &[Sample], t_s: f64) -> f64 {
+    samples
+        .iter()
+        .filter(|s| s.t_s >= t_s)
+        .map(Sample::alt_m)
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+fn horizontal(s: &Sample) -> [f64; 2] {
+    [s.status.p_ned_m[0], s.status.p_ned_m[1]]
+}
+
+fn dist2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+/// Flies until the vehicle is at `alt_m` and `ahead_m` from where it took off.
+fn until_airborne(rig: &mut FlyRig, timeout_s: f64, ahead_m: f64) -> Option<Sample> {
+    let mut home: Option<[f64; 2]> = None;
+    let ok = rig.watch(timeout_s, |s| {
+        let h = *home.get_or_insert(horizontal(s));
+        s.status.armed && s.alt_m() > 1.8 && dist2(horizontal(s), h) >= ahead_m
+    });
+    if ok {
+        rig.samples.last().copied()
+    } else {
+        None
+    }
+}
+
+/// Runs `case` with the binary `bin`.
+pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
+    let mut c = Checks(Vec::new());
+    let mut figure = String::new();
+    let mut exit = None;
+    let (mut out, mut err) = (String::new(), String::new());
+    let mut body = || -> Result<(), String> {
+        let mut rig = FlyRig::new(bin, case.name())?;
+        match case {
+            FlyCase::Nominal => {
+                rig.start_px4(0.0)?;
+                rig.start_fly(true, &[])?;
+                let up = until_airborne(&mut rig, 40.0, 1.0);
+                c.check("took off and followed the path", up.is_some());
+                let sock = rig.socket.display().to_string();
+                let (code, text) = rig.client(&["control", "status", "--socket", &sock]);
+                c.check(
+                    format!("control status answers with the phase and PX4's mode: {text}"),
+                    code == Some(0) && text.contains("\"phase\"") && text.contains("OFFBOARD"),
+                );
+                let (code, o, e, t) = rig.wait_fly(60.0);
+                exit = code;
+                (out, err) = (o, e);
+                let last = rig.samples.last().map(|s| s.status);
+                c.check("exit 0 (mission completed)", code == Some(0));
+                c.check(
+                    "PX4 had disarmed when fly exited",
+                    last.is_some_and(|s| !s.armed),
+                );
+                c.check(
+                    "the console said what the vehicle did",
+                    err.contains("autopilot found") && err.contains("landed and disarmed"),
+                );
+                figure = format!("exit {code:?} after {t:.1} s");
+            }
+            FlyCase::NoAutopilot => {
+                rig.start_fly(true, &["--wait-autopilot-s", "2"])?;
+                let (code, o, e, t) = rig.wait_fly(15.0);
+                exit = code;
+                (out, err) = (o, e);
+                c.check("exit 3 (autopilot never found)", code == Some(3));
+                c.check(
+                    "said it was waiting, and that nothing came",
+                    err.contains("waiting for the autopilot on")
+                        && err.contains("no heartbeat from the autopilot"),
+                );
+                c.check(
+                    format!("gave up after 2-6 s ({t:.1} s)"),
+                    (2.0..6.0).contains(&t),
+                );
+                figure = format!("exit {code:?} after {t:.1} s");
+            }
+            FlyCase::LateAutopilot => {
+                rig.start_px4(6.0)?;
+                rig.start_fly(true, &[])?;
+                let up = until_airborne(&mut rig, 50.0, 1.0);
+                c.check("took off once PX4 was up", up.is_some());
+                let (code, o, e, t) = rig.wait_fly(60.0);
+                exit = code;
+                (out, err) = (o, e);
+                c.check("exit 0 (mission completed)", code == Some(0));
+                figure = format!("exit {code:?} after {t:.1} s");
+            }
+            FlyCase::AutopilotKilled => {
+                rig.start_px4(0.0)?;
+                rig.start_fly(true, &[])?;
+                let up = until_airborne(&mut rig, 40.0, 1.0);
+                c.check("in the air before the kill", up.is_some());
+                let t_kill = rig.t_s();
+                rig.kill_px4();
+                let (code, o, e, t) = rig.wait_fly(20.0);
+                exit = code;
+                (out, err) = (o, e);
+                c.check("exit 4 (autopilot lost)", code == Some(4));
+                c.check(
+                    "one line says what was lost",
+                    err.contains("autopilot lost in flight"),
+                );
+                // link_loss_timeout_s = 3 s in configs/sim.toml; 1 s for the exit, 1 s of
+                // margin for a loaded machine
+                let dt = t - t_kill;
+                c.check(
+                    format!("exited {dt:.1} s after the kill (link loss 3 s + 1 s, +1 s margin)"),
+                    dt <= 5.0,
+                );
+                figure = format!("exit {code:?}, {dt:.1} s after the kill");
+            }
+            FlyCase::AutopilotRestart => {
+                rig.start_px4(0.0)?;
+                rig.start_fly(true, &[])?;
+                let up = until_airborne(&mut rig, 40.0, 1.0);
+                c.check("in the air before the restart", up.is_some());
+                rig.kill_px4();
+                let t_restart = rig.t_s();
+                rig.start_px4(1.0)?;
+                let (code, o, e, t) = rig.wait_fly(30.0);
+                exit = code;
+                (out, err) = (o, e);
+                let rearmed = rig
+                    .samples
+                    .iter()
+                    .any(|s| s.t_s > t_restart && s.status.booted && s.status.armed);
+                c.check("the rebooted PX4 was never armed", !rearmed);
+                c.check(
+                    "exit 4 or 5 (autopilot lost / mission aborted)",
+                    matches!(code, Some(4 | 5)),
+                );
+                figure = format!("exit {code:?} {:.1} s after the restart", t - t_restart);
+            }
+            FlyCase::SigintInAir | FlyCase::SigtermInAir => {
+                let sig = if case == FlyCase::SigintInAir {
+                    "INT"
+                } else {
+                    "TERM"
+                };
+                rig.start_px4(0.0)?;
+                rig.start_fly(true, &[])?;
+                let up = until_airborne(&mut rig, 40.0, 1.0);
+                c.check("in the air at 2 m", up.is_some());
+                let at = up.map_or([0.0; 2], |s| horizontal(&s));
+                let alt0 = up.map_or(0.0, |s| s.alt_m());
+                let t_sig = rig.t_s();
+                rig.signal(sig);
+                let (code, o, e, t) = rig.wait_fly(40.0);
+                exit = code;
+                (out, err) = (o, e);
+                let climb = max_alt_after(&rig.samples, t_sig) - alt0;
+                let last = rig.samples.last().copied();
+                let drift = last.map_or(f64::INFINITY, |s| dist2(horizontal(&s), at));
+                c.check(
+                    format!("never climbed (+{climb:.2} m, at most 0.3)"),
+                    climb <= 0.3,
+                );
+                c.check(
+                    format!("landed where it was ({drift:.2} m away, at most 1.5)"),
+                    drift <= 1.5,
+                );
+                c.check(
+                    "landed and disarmed when fly exited",
+                    last.is_some_and(|s| !s.status.armed && s.alt_m() < 0.3),
+                );
+                c.check("exit 6 (stopped by a signal, safe)", code == Some(6));
+                c.check("the console said so", err.contains("signal: landing"));
+                figure = format!(
+                    "exit {code:?} {:.1} s after SIG{sig}, climb {climb:+.2} m, {drift:.2} m from there",
+                    t - t_sig
+                );
+            }
+            FlyCase::SecondSignal => {
+                rig.start_px4(0.0)?;
+                rig.start_fly(true, &[])?;
+                let up = until_airborne(&mut rig, 40.0, 1.0);
+                c.check("in the air at 2 m", up.is_some());
+                rig.signal("INT");
+                rig.watch(1.0, |_| false);
+                let t2 = rig.t_s();
+                rig.signal("INT");
+                let (code, o, e, t) = rig.wait_fly(10.0);
+                exit = code;
+                (out, err) = (o, e);
+                c.check("exit 7 (second signal)", code == Some(7));
+                c.check("warned", err.contains("second signal"));
+                c.check(
+                    format!("exited {:.2} s after the second signal (at most 2)", t - t2),
+                    t - t2 <= 2.0,
+                );
+                figure = format!("exit {code:?} {:.2} s after the second signal", t - t2);
+            }
+            FlyCase::InstructWithoutWorker => {
+                rig.start_px4(0.0)?;
+                rig.start_fly(true, &[])?;
+                let up = until_airborne(&mut rig, 40.0, 0.5);
+                c.check("in the air", up.is_some());
+                let sock = rig.socket.display().to_string();
+                let (code, text) = rig.client(&["instruct", "fly to the tree", "--socket", &sock]);
+                c.check(
+                    format!("the client exits 1 naming the reason: {}", text.trim()),
+                    code == Some(1) && text.contains("no inference worker"),
+                );
+                let (code, o, e, _) = rig.wait_fly(60.0);
+                exit = code;
+                (out, err) = (o, e);
+                c.check("the flight went on: exit 0", code == Some(0));
+                figure = format!("client refused; fly exit {code:?}");
+            }
+            FlyCase::SecondFlightAnchored => {
+                rig.start_px4(0.0)?;
+                rig.start_fly(true, &[])?;
+                let (code1, ..) = rig.wait_fly(60.0);
+                c.check("first flight: exit 0", code1 == Some(0));
+                let end1 = rig.samples.last().map(horizontal);
+                rig.samples.clear();
+                rig.start_fly(true, &[])?;
+                let (code, o, e, _) = rig.wait_fly(60.0);
+                exit = code;
+                (out, err) = (o, e);
+                c.check("second flight: exit 0", code == Some(0));
+                let end2 = rig.samples.last().map(horizontal);
+                let (d, back) = match (end1, end2) {
+                    (Some(a), Some(b)) => (dist2(a, b), dist2(b, [0.0, 0.0])),
+                    _ => (0.0, 0.0),
+                };
+                c.check(
+                    format!(
+                        "the second flight went {d:.1} m from where the first ended (path {CASE_PATH_M} m, within 1 m)"
+                    ),
+                    (d - CASE_PATH_M).abs() <= 1.0,
+                );
+                c.check(
+                    format!("and did not go back to PX4's origin ({back:.1} m from it)"),
+                    back > CASE_PATH_M + 1.0,
+                );
+                figure = format!("second flight {d:.1} m from the first's end");
+            }
+        }
+        let _ = rig.dir();
+        Ok(())
+    };
+    if let Err(e) = body() {
+        c.check(format!("the case could be set up: {e}"), false);
+    }
+    let passed = c.0.iter().all(|(_, ok)| *ok);
+    FlyCaseResult {
+        case,
+        passed,
+        checks: c.0,
+        exit_code: exit,
+        stderr: err,
+        stdout: out,
+        figure,
+    }
+}
