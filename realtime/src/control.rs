@@ -5,7 +5,11 @@
 //! One JSON object per line each way. Requests:
 //! `{"cmd":"instruct","text":"..."}`, `{"cmd":"status"}`, `{"cmd":"hold"}`, `{"cmd":"land"}`.
 //! Responses: `{"ok":true, ...}` (`instruction_id` for `instruct`, `status` for `status`) or
-//! `{"ok":false,"error":"..."}`. Several requests may share a connection, within its
+//! `{"ok":false,"error":"..."}`. `hold` and `land` are answered ok only once done, within
+//! [`CONFIRM_WITHIN`]: `hold` once the loop holds, `land` once NAV_LAND was sent and the autopilot
+//! acknowledged it (or the vehicle was already landing); otherwise the error says how far it got
+//! (not started, not acted on by the loop, sent but not acknowledged). `instruct` without an
+//! inference worker is an error. Several requests may share a connection, within its
 //! [`CONNECTION_DEADLINE`]. A malformed line gets an error response, never a panic; a line over
 //! [`MAX_LINE_BYTES`] closes the connection after the error response.
 //!
@@ -79,6 +83,10 @@ pub const EVICTION_GRACE: Duration = Duration::from_millis(250);
 /// queue has more places than this).
 pub const COMMAND_RESERVE: usize = 2;
 /// Longest wait to write a refusal (`busy`, deadline, eviction) to a client that does not read.
+/// How long `hold` and `land` wait for the loop to act on them (and, for `land`, for the
+/// autopilot's acknowledgement of NAV_LAND) before the reply says they were not: within the
+/// [`CONNECTION_DEADLINE`].
+pub const CONFIRM_WITHIN: Duration = Duration::from_secs(3);
 const REFUSAL_WRITE_TIMEOUT: Duration = Duration::from_millis(100);
 
 /// A request line.
@@ -228,6 +236,7 @@ pub struct Handler {
     status: Arc<LatestSlot<StatusSnapshot>>,
     next_id: AtomicU64,
     instruct_lock: Mutex<()>,
+    confirm_within: Option<Duration>,
 }
 
 impl Handler {
@@ -245,9 +254,19 @@ impl Handler {
                 status,
                 next_id: AtomicU64::new(1),
                 instruct_lock: Mutex::new(()),
+                confirm_within: None,
             },
             ControlInbox { q },
         )
+    }
+
+    /// `hold` and `land` reply only once the loop has acted on them (`hold`: the loop holds;
+    /// `land`: NAV_LAND sent and acknowledged by the autopilot, or the vehicle already landing),
+    /// waiting at most `within`; after that the reply is an error saying how far it got.
+    /// `None` (the default of [`Handler::new`]): reply once queued, for tests of the queue.
+    pub fn with_confirmation(mut self, within: Option<Duration>) -> Handler {
+        self.confirm_within = within;
+        self
     }
 
     /// The response to one request line (without its newline).
@@ -306,7 +325,61 @@ impl Handler {
             Request::Hold => ControlCommand::Hold,
             Request::Land => ControlCommand::Land,
         };
-        self.push(cmd, None)
+        match self.confirm_within {
+            Some(within) => self.push_confirmed(cmd, within),
+            None => self.push(cmd, None),
+        }
+    }
+
+    /// `hold` / `land`, replied to once the loop (and the autopilot) acted on it.
+    fn push_confirmed(&self, cmd: ControlCommand, within: Duration) -> Response {
+        use crate::mission::Phase;
+        let name = if cmd == ControlCommand::Land {
+            "land"
+        } else {
+            "hold"
+        };
+        let Some(before) = self.status.read().map(|s| s.value) else {
+            return Response::err(format!(
+                "{name}: the executive has not started (no status yet); nothing was sent"
+            ));
+        };
+        if cmd == ControlCommand::Land && matches!(before.phase, Phase::Landing | Phase::Landed) {
+            return Response::ok();
+        }
+        let queued = self.push(cmd.clone(), None);
+        if !queued.ok {
+            return queued;
+        }
+        let end = Instant::now() + within;
+        loop {
+            let now = self.status.read().map(|s| s.value).unwrap_or(before);
+            let done = match cmd {
+                ControlCommand::Land => {
+                    now.land_acked_seq > before.land_acked_seq || matches!(now.phase, Phase::Landed)
+                }
+                _ => now.hold_seq > before.hold_seq,
+            };
+            if done {
+                return Response::ok();
+            }
+            if Instant::now() >= end {
+                let how_far = match cmd {
+                    ControlCommand::Land if now.land_seq > before.land_seq => format!(
+                        "NAV_LAND was sent but the autopilot has not acknowledged it within \
+                         {:.1} s",
+                        within.as_secs_f64()
+                    ),
+                    _ => format!(
+                        "the loop has not acted on it within {:.1} s (mission phase {})",
+                        within.as_secs_f64(),
+                        now.phase.name()
+                    ),
+                };
+                return Response::err(format!("{name}: {how_far}"));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 
     fn push(&self, cmd: ControlCommand, id: Option<u64>) -> Response {

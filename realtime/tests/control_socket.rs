@@ -24,6 +24,21 @@ fn private_tempdir() -> tempfile::TempDir {
         .unwrap()
 }
 
+/// A server whose `hold`/`land` replies come once queued (`confirm_within: None`): these tests
+/// look at the queue itself, with no loop to act on it. The confirmed replies `fly` serves are
+/// tested below with a stand-in loop.
+fn start_queue_only(
+    sock: &Path,
+    status: Arc<LatestSlot<StatusSnapshot>>,
+    cap: usize,
+) -> Result<(ControlServer, ControlInbox), ControlError> {
+    let limits = ServerLimits {
+        confirm_within: None,
+        ..ServerLimits::default()
+    };
+    ControlServer::start_with_limits(sock, status, cap, limits)
+}
+
 fn status_slot() -> Arc<LatestSlot<StatusSnapshot>> {
     Arc::new(LatestSlot::new(StatusSnapshot::default()))
 }
@@ -33,7 +48,7 @@ fn round_trip_of_every_request() {
     let dir = private_tempdir();
     let sock = dir.path().join("ctl.sock");
     let status = status_slot();
-    let (server, inbox) = ControlServer::start(&sock, status.clone(), 8).unwrap();
+    let (server, inbox) = start_queue_only(&sock, status.clone(), 8).unwrap();
 
     // Status before the executive published anything: an error, not a panic.
     let r = client_request(&sock, &Request::Status).unwrap();
@@ -84,7 +99,7 @@ fn round_trip_of_every_request() {
 fn socket_is_mode_0600() {
     let dir = private_tempdir();
     let sock = dir.path().join("perm.sock");
-    let (server, _inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (server, _inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     let meta = std::fs::symlink_metadata(&sock).unwrap();
     assert!(meta.file_type().is_socket());
     assert_eq!(meta.permissions().mode() & 0o777, 0o600);
@@ -111,7 +126,7 @@ fn raw_exchange(sock: &std::path::Path, payload: &[u8]) -> Vec<serde_json::Value
 fn malformed_input_gets_error_responses_and_the_server_survives() {
     let dir = private_tempdir();
     let sock = dir.path().join("bad.sock");
-    let (_server, inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (_server, inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     let payload: &[u8] = b"not json\n{\"cmd\":\"fly\"}\n{\"cmd\":\"instruct\"}\n{\"cmd\":\"instruct\",\"text\":\"   \"}\n\
         {\"cmd\":\"hold\",\"extra\":1}\n[1,2]\n\xff\xfe\n\n{\"cmd\":\"hold\"}\n";
     let rs = raw_exchange(&sock, payload);
@@ -142,7 +157,7 @@ fn malformed_input_gets_error_responses_and_the_server_survives() {
 fn full_queue_answers_busy_and_never_blocks() {
     let dir = private_tempdir();
     let sock = dir.path().join("busy.sock");
-    let (_server, inbox) = ControlServer::start(&sock, status_slot(), 2).unwrap();
+    let (_server, inbox) = start_queue_only(&sock, status_slot(), 2).unwrap();
     assert!(client_request(&sock, &Request::Hold).unwrap().ok);
     assert!(client_request(&sock, &Request::Hold).unwrap().ok);
     let r = client_request(&sock, &Request::Land).unwrap();
@@ -156,14 +171,14 @@ fn refuses_a_path_that_is_not_a_socket_and_a_live_server() {
     let dir = private_tempdir();
     let file = dir.path().join("plain");
     std::fs::write(&file, b"keep me").unwrap();
-    let e = ControlServer::start(&file, status_slot(), 4).err().unwrap();
+    let e = start_queue_only(&file, status_slot(), 4).err().unwrap();
     assert!(matches!(e, ControlError::NotASocket { .. }), "{e}");
     assert!(e.to_string().contains("plain"));
     assert_eq!(std::fs::read(&file).unwrap(), b"keep me");
 
     let sock = dir.path().join("live.sock");
-    let (_server, _inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
-    let e = ControlServer::start(&sock, status_slot(), 4).err().unwrap();
+    let (_server, _inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
+    let e = start_queue_only(&sock, status_slot(), 4).err().unwrap();
     assert!(matches!(e, ControlError::InUse { .. }), "{e}");
     assert!(
         client_request(&sock, &Request::Hold).unwrap().ok,
@@ -177,7 +192,7 @@ fn removes_a_stale_socket() {
     let sock = dir.path().join("stale.sock");
     drop(UnixListener::bind(&sock).unwrap()); // leaves the file, nobody listening
     assert!(sock.exists());
-    let (_server, _inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (_server, _inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     assert!(client_request(&sock, &Request::Land).unwrap().ok);
 }
 
@@ -204,7 +219,7 @@ fn request_json_shape() {
 fn an_idle_client_does_not_delay_another_clients_hold() {
     let dir = private_tempdir();
     let sock = dir.path().join("idle.sock");
-    let (_server, inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (_server, inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     let _idle = UnixStream::connect(&sock).unwrap(); // connects, sends nothing
     let mut partial = UnixStream::connect(&sock).unwrap();
     partial.write_all(b"{\"cmd\":").unwrap(); // half a line
@@ -226,7 +241,7 @@ fn start_creates_the_socket_folder_with_mode_0700() {
     let dir = private_tempdir();
     let folder = dir.path().join("imagineuav");
     let sock = folder.join("control.sock");
-    let (server, _inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (server, _inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     let meta = std::fs::symlink_metadata(&folder).unwrap();
     assert!(meta.is_dir());
     assert_eq!(mode_of(&folder), 0o700);
@@ -234,7 +249,7 @@ fn start_creates_the_socket_folder_with_mode_0700() {
     assert!(client_request(&sock, &Request::Land).unwrap().ok);
     server.shutdown();
     // a second start reuses the (good) folder
-    let (_server, _inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (_server, _inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     assert!(client_request(&sock, &Request::Hold).unwrap().ok);
 }
 
@@ -245,7 +260,7 @@ fn a_folder_open_to_group_or_others_is_refused() {
         let folder = dir.path().join(format!("open{mode:o}"));
         std::fs::create_dir(&folder).unwrap();
         std::fs::set_permissions(&folder, std::fs::Permissions::from_mode(mode)).unwrap();
-        let e = ControlServer::start(&folder.join("c.sock"), status_slot(), 4)
+        let e = start_queue_only(&folder.join("c.sock"), status_slot(), 4)
             .err()
             .unwrap();
         assert!(matches!(e, ControlError::UnsafeFolder { .. }), "{e}");
@@ -263,13 +278,13 @@ fn a_folder_open_to_group_or_others_is_refused() {
     std::fs::set_permissions(&good, std::fs::Permissions::from_mode(0o700)).unwrap();
     let link = dir.path().join("link");
     std::os::unix::fs::symlink(&good, &link).unwrap();
-    let e = ControlServer::start(&link.join("c.sock"), status_slot(), 4)
+    let e = start_queue_only(&link.join("c.sock"), status_slot(), 4)
         .err()
         .unwrap();
     assert!(e.to_string().contains("symbolic link"), "{e}");
     // a missing parent is an error naming the folder, not a silent mkdir -p
     let deep = dir.path().join("no/such/folder/c.sock");
-    let e = ControlServer::start(&deep, status_slot(), 4).err().unwrap();
+    let e = start_queue_only(&deep, status_slot(), 4).err().unwrap();
     assert!(e.to_string().contains("no/such/folder"), "{e}");
 }
 
@@ -288,7 +303,7 @@ fn a_folder_of_another_user_is_refused() {
     std::fs::set_permissions(&folder, std::fs::Permissions::from_mode(0o700)).unwrap();
     if our_uid() == 0 {
         std::os::unix::fs::chown(&folder, Some(NOBODY), Some(NOBODY)).unwrap();
-        let e = ControlServer::start(&folder.join("c.sock"), status_slot(), 4)
+        let e = start_queue_only(&folder.join("c.sock"), status_slot(), 4)
             .err()
             .unwrap();
         let s = e.to_string();
@@ -297,7 +312,7 @@ fn a_folder_of_another_user_is_refused() {
             "{s}"
         );
     } else {
-        assert!(ControlServer::start(&folder.join("c.sock"), status_slot(), 4).is_ok());
+        assert!(start_queue_only(&folder.join("c.sock"), status_slot(), 4).is_ok());
     }
 }
 
@@ -350,7 +365,7 @@ fn on_a_thread_as<T: Send + 'static>(
 fn the_client_reads_the_servers_uid_from_a_real_socket() {
     let dir = private_tempdir();
     let sock = dir.path().join("cred.sock");
-    let (_server, _inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (_server, _inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     let s = UnixStream::connect(&sock).unwrap();
     assert_eq!(
         peer_uid(&s).unwrap(),
@@ -413,7 +428,7 @@ fn the_server_refuses_a_client_of_another_uid() {
     let dir = tempfile::tempdir().unwrap();
     let folder = dir.path().join("ours");
     let sock = folder.join("c.sock");
-    let (_server, inbox) = ControlServer::start(&sock, status_slot(), 4).unwrap();
+    let (_server, inbox) = start_queue_only(&sock, status_slot(), 4).unwrap();
     std::fs::set_permissions(&folder, std::fs::Permissions::from_mode(0o711)).unwrap();
     std::fs::set_permissions(&sock, std::fs::Permissions::from_mode(0o666)).unwrap();
     let at = sock.clone();
@@ -512,7 +527,8 @@ fn slow_clients_in_every_slot_cannot_lock_out_land_hold_or_status() {
     status.publish(StatusSnapshot::default());
     let limits = ServerLimits {
         eviction_grace: Duration::from_millis(50),
-        ..ServerLimits::default() // the real 5 s total deadline: it must not be what saves us
+        confirm_within: None,      // no loop here: the reply once queued
+        ..ServerLimits::default()  // the real 5 s total deadline: it must not be what saves us
     };
     let (_server, inbox) = ControlServer::start_with_limits(&sock, status, 8, limits).unwrap();
     let slow = SlowClients::open(&sock, MAX_CONNECTIONS + 2, Duration::from_millis(200));
@@ -553,6 +569,7 @@ fn a_trickling_or_silent_client_is_cut_at_the_total_deadline() {
     let deadline = Duration::from_millis(600);
     let limits = ServerLimits {
         connection_deadline: deadline,
+        confirm_within: None,
         ..ServerLimits::default()
     };
     let (_server, _inbox) =
@@ -581,4 +598,127 @@ fn a_trickling_or_silent_client_is_cut_at_the_total_deadline() {
         assert!(took < Duration::from_secs(3), "{name}: {took:?}");
     }
     writer.join().unwrap();
+}
+
+// ---- honest replies: hold/land answered once acted on (what fly serves) ----
+
+/// A stand-in for the loop: takes commands from the inbox and publishes what the real loop
+/// publishes after acting on them (hold: `hold_seq`; land: `land_seq`, and `land_acked_seq`
+/// when `autopilot_acks`, after `ack_delay`).
+fn stand_in_loop(
+    inbox: ControlInbox,
+    status: Arc<LatestSlot<StatusSnapshot>>,
+    autopilot_acks: bool,
+    ack_delay: Duration,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut s = StatusSnapshot::default();
+        status.publish(s);
+        while !stop.load(Ordering::Relaxed) {
+            match inbox.try_recv() {
+                Some(ControlCommand::Hold) => {
+                    s.hold_seq += 1;
+                    status.publish(s);
+                }
+                Some(ControlCommand::Land) => {
+                    s.land_seq += 1;
+                    status.publish(s);
+                    if autopilot_acks {
+                        std::thread::sleep(ack_delay);
+                        s.land_acked_seq = s.land_seq;
+                        status.publish(s);
+                    }
+                }
+                _ => std::thread::sleep(Duration::from_millis(2)),
+            }
+        }
+    })
+}
+
+fn confirming_server(
+    sock: &Path,
+    status: Arc<LatestSlot<StatusSnapshot>>,
+    within: Duration,
+) -> (ControlServer, ControlInbox) {
+    let limits = ServerLimits {
+        confirm_within: Some(within),
+        ..ServerLimits::default()
+    };
+    ControlServer::start_with_limits(sock, status, 8, limits).unwrap()
+}
+
+#[test]
+fn land_replies_ok_only_after_the_autopilot_acknowledged_it() {
+    let dir = private_tempdir();
+    let sock = dir.path().join("honest.sock");
+    let status = status_slot();
+    let (_server, inbox) = confirming_server(&sock, status.clone(), Duration::from_secs(3));
+    let stop = Arc::new(AtomicBool::new(false));
+    let lp = stand_in_loop(
+        inbox,
+        status.clone(),
+        true,
+        Duration::from_millis(300),
+        stop.clone(),
+    );
+    std::thread::sleep(Duration::from_millis(50));
+    let t0 = Instant::now();
+    let r = client_request(&sock, &Request::Land).unwrap();
+    let took = t0.elapsed();
+    assert!(r.ok, "{r:?}");
+    assert!(
+        took >= Duration::from_millis(300),
+        "ok came before the acknowledgement ({took:?})"
+    );
+    let s = status.read().unwrap().value;
+    assert_eq!((s.land_seq, s.land_acked_seq), (1, 1));
+    let r = client_request(&sock, &Request::Hold).unwrap();
+    assert!(r.ok, "{r:?}");
+    assert_eq!(
+        status.read().unwrap().value.hold_seq,
+        1,
+        "ok once the loop holds"
+    );
+    stop.store(true, Ordering::Relaxed);
+    lp.join().unwrap();
+}
+
+#[test]
+fn land_unacknowledged_by_the_autopilot_is_an_error_saying_so() {
+    let dir = private_tempdir();
+    let sock = dir.path().join("noack.sock");
+    let status = status_slot();
+    let (_server, inbox) = confirming_server(&sock, status.clone(), Duration::from_millis(400));
+    let stop = Arc::new(AtomicBool::new(false));
+    let lp = stand_in_loop(inbox, status, false, Duration::ZERO, stop.clone());
+    std::thread::sleep(Duration::from_millis(50));
+    let r = client_request(&sock, &Request::Land).unwrap();
+    assert!(!r.ok, "{r:?}");
+    let e = r.error.unwrap();
+    assert!(e.contains("not acknowledged"), "{e}");
+    stop.store(true, Ordering::Relaxed);
+    lp.join().unwrap();
+}
+
+#[test]
+fn hold_and_land_without_a_running_loop_are_errors_not_ok() {
+    let dir = private_tempdir();
+    let sock = dir.path().join("noloop.sock");
+    let status = status_slot();
+    let (_server, _inbox) = confirming_server(&sock, status.clone(), Duration::from_millis(300));
+    // no status at all: the executive has not started
+    let r = client_request(&sock, &Request::Land).unwrap();
+    assert!(
+        !r.ok && r.error.as_deref().unwrap().contains("not started"),
+        "{r:?}"
+    );
+    // a status, but nobody acting on the queue (a hung loop)
+    status.publish(StatusSnapshot::default());
+    let r = client_request(&sock, &Request::Hold).unwrap();
+    assert!(!r.ok, "{r:?}");
+    assert!(
+        r.error.as_deref().unwrap().contains("has not acted"),
+        "{r:?}"
+    );
 }

@@ -12,6 +12,9 @@ pub struct ServerLimits {
     pub connection_deadline: Duration,
     /// A connection younger than this is never evicted ([`EVICTION_GRACE`]).
     pub eviction_grace: Duration,
+    /// `hold`/`land` reply once acted on, waiting this long at most ([`CONFIRM_WITHIN`]);
+    /// `None`: once queued (tests of the queue alone, without a loop).
+    pub confirm_within: Option<Duration>,
 }
 
 impl Default for ServerLimits {
@@ -19,6 +22,7 @@ impl Default for ServerLimits {
         ServerLimits {
             connection_deadline: CONNECTION_DEADLINE,
             eviction_grace: EVICTION_GRACE,
+            confirm_within: Some(CONFIRM_WITHIN),
         }
     }
 }
@@ -131,6 +135,7 @@ impl ControlServer {
             return Err(e);
         }
         let (handler, inbox) = Handler::new(status, queue_capacity);
+        let handler = handler.with_confirmation(limits.confirm_within);
         let stop = Arc::new(AtomicBool::new(false));
         let tstop = stop.clone();
         let thread = std::thread::Builder::new()
