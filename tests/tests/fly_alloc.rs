@@ -189,6 +189,8 @@ fn the_threaded_fly_loop_allocates_nothing_in_ten_thousand_steady_ticks() {
     assert!(land.ok, "land refused: {:?}", land.error);
     let summary = run.join().expect("fly thread").expect("fly ran");
     px4.stop().ok();
+    // the loop's own histograms (wake-up lateness, tick, replan, link round trip) of this run
+    println!("{}", summary.report());
 
     assert_eq!(
         MARKED.load(Ordering::Relaxed),

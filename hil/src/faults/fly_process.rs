@@ -411,6 +411,14 @@ impl Checks {
     }
 }
 
+/// An exit status for the table: the code, or how it did not exit.
+fn code_text(code: Option<i32>) -> String {
+    code.map_or_else(
+        || "none (killed after the timeout)".into(),
+        |c| c.to_string(),
+    )
+}
+
 /// Height reached at or after `t_s`, m.
 fn max_alt_after(samples: &[Sample], t_s: f64) -> f64 {
     samples
@@ -475,7 +483,7 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                     "the console said what the vehicle did",
                     err.contains("autopilot found") && err.contains("landed and disarmed"),
                 );
-                figure = format!("exit {code:?} after {t:.1} s");
+                figure = format!("exit {} after {t:.1} s", code_text(code));
             }
             FlyCase::NoAutopilot => {
                 rig.start_fly(true, &["--wait-autopilot-s", "2"])?;
@@ -492,7 +500,7 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                     format!("gave up after 2-6 s ({t:.1} s)"),
                     (2.0..6.0).contains(&t),
                 );
-                figure = format!("exit {code:?} after {t:.1} s");
+                figure = format!("exit {} after {t:.1} s", code_text(code));
             }
             FlyCase::LateAutopilot => {
                 rig.start_px4(6.0)?;
@@ -503,7 +511,7 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                 exit = code;
                 (out, err) = (o, e);
                 c.check("exit 0 (mission completed)", code == Some(0));
-                figure = format!("exit {code:?} after {t:.1} s");
+                figure = format!("exit {} after {t:.1} s", code_text(code));
             }
             FlyCase::AutopilotKilled => {
                 rig.start_px4(0.0)?;
@@ -527,7 +535,7 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                     format!("exited {dt:.1} s after the kill (link loss 3 s + 1 s, +1 s margin)"),
                     dt <= 5.0,
                 );
-                figure = format!("exit {code:?}, {dt:.1} s after the kill");
+                figure = format!("exit {}, {dt:.1} s after the kill", code_text(code));
             }
             FlyCase::AutopilotRestart => {
                 rig.start_px4(0.0)?;
@@ -549,7 +557,11 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                     "exit 4 or 5 (autopilot lost / mission aborted)",
                     matches!(code, Some(4 | 5)),
                 );
-                figure = format!("exit {code:?} {:.1} s after the restart", t - t_restart);
+                figure = format!(
+                    "exit {} {:.1} s after the restart",
+                    code_text(code),
+                    t - t_restart
+                );
             }
             FlyCase::SigintInAir | FlyCase::SigtermInAir => {
                 let sig = if case == FlyCase::SigintInAir {
@@ -586,7 +598,8 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                 c.check("exit 6 (stopped by a signal, safe)", code == Some(6));
                 c.check("the console said so", err.contains("signal: landing"));
                 figure = format!(
-                    "exit {code:?} {:.1} s after SIG{sig}, climb {climb:+.2} m, {drift:.2} m from there",
+                    "exit {} {:.1} s after SIG{sig}, climb {climb:+.2} m, {drift:.2} m from there",
+                    code_text(code),
                     t - t_sig
                 );
             }
@@ -608,7 +621,11 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                     format!("exited {:.2} s after the second signal (at most 2)", t - t2),
                     t - t2 <= 2.0,
                 );
-                figure = format!("exit {code:?} {:.2} s after the second signal", t - t2);
+                figure = format!(
+                    "exit {} {:.2} s after the second signal",
+                    code_text(code),
+                    t - t2
+                );
             }
             FlyCase::InstructWithoutWorker => {
                 rig.start_px4(0.0)?;
@@ -625,7 +642,7 @@ pub fn run_fly_case(bin: &Path, case: FlyCase) -> FlyCaseResult {
                 exit = code;
                 (out, err) = (o, e);
                 c.check("the flight went on: exit 0", code == Some(0));
-                figure = format!("client refused; fly exit {code:?}");
+                figure = format!("client refused; fly exit {}", code_text(code));
             }
             FlyCase::SecondFlightAnchored => {
                 rig.start_px4(0.0)?;
