@@ -33,6 +33,7 @@ pub mod peer;
 pub mod setpoint;
 pub mod state;
 pub mod telemetry;
+pub mod time;
 pub mod tlog;
 pub mod url;
 

@@ -15,6 +15,7 @@
 //! ```
 //! `OffboardLost`, `LinkLost`, `Failed` and `Landed` hold until [`Offboard::start`] is called again.
 
+use crate::time::s_to_ns;
 use mavlink::dialects::common::MavCmd;
 
 use crate::state::{Px4Mode, VehicleState};
@@ -156,10 +157,6 @@ struct Pending {
     first_ns: u64,
     /// The latest answer to it was TEMPORARILY_REJECTED.
     busy: bool,
-}
-
-fn s_to_ns(s: f64) -> u64 {
-    (s * 1e9).max(0.0) as u64
 }
 
 /// The OFFBOARD state machine.

@@ -33,6 +33,7 @@
 //!   re-engaged it), then after `recovery_ns` like every other mode.
 
 use crate::config::Config;
+use firmware_io::time::s_to_ns;
 
 /// Thresholds of the failsafe machine, in nanoseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,14 +58,6 @@ pub struct FailsafeConfig {
 pub const DEFAULT_PLANNER_STALE_NS: u64 = 500_000_000;
 /// Default of [`FailsafeConfig::recovery_ns`] (not in the deployment file): 1.0 s.
 pub const DEFAULT_RECOVERY_NS: u64 = 1_000_000_000;
-
-fn s_to_ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        (s * 1e9) as u64
-    } else {
-        0
-    }
-}
 
 impl FailsafeConfig {
     /// Thresholds from a validated deployment config: `link.link_loss_timeout_s`,

@@ -8,17 +8,10 @@ use crate::config::Config;
 use crate::executive::ExecutiveParams;
 use crate::failsafe::FailsafeConfig;
 use crate::mission::MissionParams;
+use firmware_io::time::s_to_ns;
 use firmware_io::{LinkConfig, LinkError, OffboardConfig, SigningSetup};
 use planner::map::MapConfig;
 use planner::{PlannerParams, Vec3};
-
-fn s_to_ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        (s * 1e9).round() as u64
-    } else {
-        0
-    }
-}
 
 /// Tick period of `[loop].rate_hz`, ns.
 pub fn tick_period_ns(cfg: &Config) -> u64 {

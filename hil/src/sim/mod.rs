@@ -22,6 +22,7 @@ use crate::px4sim::{SimPx4Config, SimPx4Core, SimPx4Link};
 use crate::scenario::{imagined_polyline, ImaginationSpec, Scenario};
 use crate::sensors::Lidar;
 use crate::world::World;
+use firmware_io::frames::ned_to_enu;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use realtime::clock::{Clock, SimClock};
 use realtime::config::Config;
@@ -98,10 +99,6 @@ pub enum SimError {
     /// The flight log could not be created.
     #[error("flight log: {0}")]
     Log(#[from] realtime::ulog::logger::LogError),
-}
-
-fn ned_to_enu(v: &Vector3<f64>) -> Vector3<f64> {
-    Vector3::new(v.y, v.x, -v.z)
 }
 
 /// What flows this step; a [`SimHooks`] implementation changes it to inject faults.

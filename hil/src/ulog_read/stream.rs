@@ -29,7 +29,7 @@ pub struct StateSample {
 
 /// NED -> ENU for a position, velocity or acceleration: (y, x, -z).
 pub fn ned_to_enu(v_ned: [f64; 3]) -> Vector3<f64> {
-    Vector3::new(v_ned[1], v_ned[0], -v_ned[2])
+    firmware_io::frames::ned_to_enu(&Vector3::from(v_ned))
 }
 
 /// Converts PX4's attitude (FRD body -> NED world, w x y z) to FLU body -> ENU world.
