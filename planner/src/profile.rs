@@ -7,6 +7,9 @@
 //! (and a time re-allocation) undoing. Placing them at `s(t_i)` of an accelerate-cruise-brake
 //! profile (from the current along-path speed to rest at the local goal, at a fraction of a_max)
 //! starts L-BFGS near a feasible spline.
+//!
+//! The same profile times the executive's straight lines (take-off, landing) and the
+//! no-planner waypoint follower (`realtime::executive`): one trapezoid in the tree (issue 14).
 
 /// An accelerate / cruise / brake profile over a length, from `v0` to rest.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -20,6 +23,7 @@ pub struct Trapezoid {
     t3: f64,
     s1: f64,
     s2: f64,
+    len: f64,
 }
 
 impl Trapezoid {
@@ -40,6 +44,7 @@ impl Trapezoid {
             t3: 0.0,
             s1: 0.0,
             s2: 0.0,
+            len: 0.0,
         };
         if l <= 1e-9 {
             return zero;
@@ -58,6 +63,7 @@ impl Trapezoid {
                 t3,
                 s1: 0.0,
                 s2: 0.0,
+                len: l,
             };
         }
         let mut vp = v_cruise_mps.max(v0);
@@ -81,12 +87,46 @@ impl Trapezoid {
             t3,
             s1,
             s2,
+            len: l,
         }
     }
 
     /// Duration, s.
     pub fn duration_s(&self) -> f64 {
         self.t3
+    }
+
+    /// Length of the profile, m.
+    pub fn length_m(&self) -> f64 {
+        self.len
+    }
+
+    /// (distance, speed, tangential acceleration) at `t_s`, clamped to the profile (a
+    /// non-finite time reads as 0): at and after the end, (length, 0, 0).
+    pub fn sample(&self, t_s: f64) -> (f64, f64, f64) {
+        let t = if t_s.is_finite() {
+            t_s.clamp(0.0, self.t3)
+        } else {
+            0.0
+        };
+        if t >= self.t3 {
+            (self.len, 0.0, 0.0)
+        } else if t < self.t1 {
+            (
+                self.v0 * t + 0.5 * self.a_up * t * t,
+                self.v0 + self.a_up * t,
+                self.a_up,
+            )
+        } else if t < self.t2 {
+            (self.s1 + self.vp * (t - self.t1), self.vp, 0.0)
+        } else {
+            let u = t - self.t2;
+            (
+                (self.s2 + self.vp * u - 0.5 * self.a_down * u * u).min(self.len),
+                (self.vp - self.a_down * u).max(0.0),
+                -self.a_down,
+            )
+        }
     }
 
     /// Distance travelled at time `t_s` (clamped to the profile).
@@ -106,6 +146,35 @@ impl Trapezoid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sample_is_consistent_with_s_at_and_its_derivatives() {
+        for (l, v0, vc, a) in [
+            (7.0, 0.0, 1.6, 1.8),
+            (1.0, 0.0, 2.0, 1.0),
+            (3.0, 1.5, 1.0, 2.0),
+            (0.5, 2.0, 2.0, 1.0),
+            (10.0, 0.8, 2.0, 1.5),
+        ] {
+            let p = Trapezoid::new(l, v0, vc, a);
+            let t_end = p.duration_s();
+            let dt = 1e-5;
+            for k in 1..200 {
+                let t = t_end * k as f64 / 200.0;
+                let (s, v, acc) = p.sample(t);
+                assert!((s - p.s_at(t)).abs() < 1e-9, "{l} {v0}: s at {t}");
+                let v_num = (p.s_at(t + dt) - p.s_at(t - dt)) / (2.0 * dt);
+                assert!(
+                    (v - v_num).abs() < 1e-3,
+                    "{l} {v0}: v {v} vs {v_num} at {t}"
+                );
+                assert!(acc.abs() <= a.max(v0 * v0 / (2.0 * l)) + 1e-9);
+            }
+            assert_eq!(p.sample(t_end + 1.0), (l, 0.0, 0.0));
+            assert_eq!(p.sample(f64::NAN).0, 0.0);
+            assert!((p.sample(0.0).1 - v0.min(vc.max(v0))).abs() < 1e-12);
+        }
+    }
 
     #[test]
     fn reaches_the_end_at_rest() {

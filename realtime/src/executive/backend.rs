@@ -14,6 +14,7 @@
 
 use super::motion::MotionSample;
 use crate::reference::MAX_REFERENCE_POINTS;
+use planner::profile::Trapezoid;
 use planner::{Deadline, DistanceField, Vec3};
 
 /// Where a replan starts (world ENU).
@@ -82,14 +83,7 @@ pub struct WaypointFollower {
 pub struct WaypointTrajectory {
     path: [Vec3; MAX_REFERENCE_POINTS],
     len: usize,
-    length_m: f64,
-    v0_mps: f64,
-    v_peak_mps: f64,
-    a_acc_mps2: f64,
-    a_dec_mps2: f64,
-    t_acc_s: f64,
-    t_cruise_s: f64,
-    t_dec_s: f64,
+    profile: Trapezoid,
 }
 
 impl WaypointTrajectory {
@@ -97,49 +91,12 @@ impl WaypointTrajectory {
         WaypointTrajectory {
             path: [Vec3::zeros(); MAX_REFERENCE_POINTS],
             len: 1,
-            length_m: 0.0,
-            v0_mps: 0.0,
-            v_peak_mps: 0.0,
-            a_acc_mps2: 1.0,
-            a_dec_mps2: 1.0,
-            t_acc_s: 0.0,
-            t_cruise_s: 0.0,
-            t_dec_s: 0.0,
+            profile: Trapezoid::new(0.0, 0.0, 0.0, 1.0),
         }
     }
 
     fn duration_s(&self) -> f64 {
-        self.t_acc_s + self.t_cruise_s + self.t_dec_s
-    }
-
-    /// (arc length, speed, tangential acceleration) at `t`.
-    fn profile(&self, t: f64) -> (f64, f64, f64) {
-        let t = t.clamp(0.0, self.duration_s());
-        if t < self.t_acc_s {
-            let v = self.v0_mps + self.a_acc_mps2 * t;
-            (
-                self.v0_mps * t + 0.5 * self.a_acc_mps2 * t * t,
-                v,
-                self.a_acc_mps2,
-            )
-        } else if t < self.t_acc_s + self.t_cruise_s {
-            let d_acc =
-                self.v0_mps * self.t_acc_s + 0.5 * self.a_acc_mps2 * self.t_acc_s * self.t_acc_s;
-            (
-                d_acc + self.v_peak_mps * (t - self.t_acc_s),
-                self.v_peak_mps,
-                0.0,
-            )
-        } else if t < self.duration_s() {
-            let tr = self.duration_s() - t;
-            (
-                self.length_m - 0.5 * self.a_dec_mps2 * tr * tr,
-                self.a_dec_mps2 * tr,
-                -self.a_dec_mps2,
-            )
-        } else {
-            (self.length_m, 0.0, 0.0)
-        }
+        self.profile.duration_s()
     }
 
     fn point_at(&self, s: f64) -> (Vec3, Vec3) {
@@ -214,7 +171,7 @@ impl PlanBackend for WaypointFollower {
         let rest = &reference_enu_m[first..];
         out.path[1..1 + rest.len()].copy_from_slice(rest);
         out.len = 1 + rest.len();
-        out.length_m = out.path[..out.len]
+        let length_m: f64 = out.path[..out.len]
             .windows(2)
             .map(|w| (w[1] - w[0]).norm())
             .sum();
@@ -233,39 +190,14 @@ impl PlanBackend for WaypointFollower {
             .try_normalize(1e-9)
             .unwrap_or_else(Vec3::zeros);
         let v0 = start.v_enu_mps.dot(&dir0).clamp(0.0, v_max);
-        let l = out.length_m;
-        out.v0_mps = v0;
-        out.a_acc_mps2 = a;
-        if v0 * v0 / (2.0 * a) >= l {
-            // cannot stop in time at a_max: decelerate harder, straight away
-            out.v_peak_mps = v0;
-            out.a_dec_mps2 = if l > 1e-9 { v0 * v0 / (2.0 * l) } else { a };
-            out.t_acc_s = 0.0;
-            out.t_cruise_s = 0.0;
-            out.t_dec_s = if out.a_dec_mps2 > 0.0 {
-                v0 / out.a_dec_mps2
-            } else {
-                0.0
-            };
-        } else {
-            let vp = v_max.min(((2.0 * a * l + v0 * v0) / 2.0).sqrt()).max(v0);
-            let d_acc = (vp * vp - v0 * v0) / (2.0 * a);
-            let d_dec = vp * vp / (2.0 * a);
-            out.v_peak_mps = vp;
-            out.a_dec_mps2 = a;
-            out.t_acc_s = (vp - v0) / a;
-            out.t_dec_s = vp / a;
-            out.t_cruise_s = if vp > 0.0 {
-                ((l - d_acc - d_dec) / vp).max(0.0)
-            } else {
-                0.0
-            };
-        }
+        // the speed already along the path kept (replans do not stutter); braking harder than
+        // a_max straight away when it cannot stop in time otherwise
+        out.profile = Trapezoid::new(length_m, v0, v_max, a);
         PlanResult::Accepted
     }
 
     fn sample(&self, traj: &WaypointTrajectory, t_s: f64) -> MotionSample {
-        let (s, v, a) = traj.profile(if t_s.is_finite() { t_s } else { 0.0 });
+        let (s, v, a) = traj.profile.sample(t_s);
         let (p, dir) = traj.point_at(s);
         MotionSample {
             p_enu_m: p,

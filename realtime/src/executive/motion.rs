@@ -7,6 +7,7 @@
 //! available when the planner is not (failed, over budget, disabled), so they live beside the
 //! executive, are `Copy`, allocate nothing and cannot fail.
 
+use planner::profile::Trapezoid;
 use planner::Vec3;
 
 /// One sample of a trajectory: what a setpoint carries (world ENU).
@@ -49,10 +50,7 @@ pub struct LineMotion {
     from_enu_m: Vec3,
     dir: Vec3,
     length_m: f64,
-    v_peak_mps: f64,
-    a_mps2: f64,
-    t_acc_s: f64,
-    t_cruise_s: f64,
+    profile: Trapezoid,
     yaw_enu_rad: f64,
 }
 
@@ -83,30 +81,19 @@ impl LineMotion {
         } else {
             Vec3::zeros()
         };
-        // triangular when the line is too short to reach v_max
-        let v_peak = v_max.min((length_m * a_max).sqrt());
-        let t_acc = v_peak / a_max;
-        let d_acc = 0.5 * a_max * t_acc * t_acc;
-        let t_cruise = if v_peak > 0.0 {
-            ((length_m - 2.0 * d_acc) / v_peak).max(0.0)
-        } else {
-            0.0
-        };
+        // from rest to rest; triangular when the line is too short to reach v_max
         LineMotion {
             from_enu_m,
             dir,
             length_m,
-            v_peak_mps: v_peak,
-            a_mps2: a_max,
-            t_acc_s: t_acc,
-            t_cruise_s: t_cruise,
+            profile: Trapezoid::new(length_m, 0.0, v_max, a_max),
             yaw_enu_rad,
         }
     }
 
     /// Total duration, s.
     pub fn duration_s(&self) -> f64 {
-        2.0 * self.t_acc_s + self.t_cruise_s
+        self.profile.duration_s()
     }
 
     /// End point.
@@ -116,30 +103,7 @@ impl LineMotion {
 
     /// Sample at `t_s` after the start (clamped to [0, duration]).
     pub fn sample(&self, t_s: f64) -> MotionSample {
-        let t = if t_s.is_finite() {
-            t_s.clamp(0.0, self.duration_s())
-        } else {
-            0.0
-        };
-        let (s, v, a) = if t < self.t_acc_s {
-            (0.5 * self.a_mps2 * t * t, self.a_mps2 * t, self.a_mps2)
-        } else if t < self.t_acc_s + self.t_cruise_s {
-            let d_acc = 0.5 * self.a_mps2 * self.t_acc_s * self.t_acc_s;
-            (
-                d_acc + self.v_peak_mps * (t - self.t_acc_s),
-                self.v_peak_mps,
-                0.0,
-            )
-        } else if t < self.duration_s() {
-            let tr = self.duration_s() - t;
-            (
-                self.length_m - 0.5 * self.a_mps2 * tr * tr,
-                self.a_mps2 * tr,
-                -self.a_mps2,
-            )
-        } else {
-            (self.length_m, 0.0, 0.0)
-        };
+        let (s, v, a) = self.profile.sample(t_s);
         MotionSample {
             p_enu_m: self.from_enu_m + self.dir * s.min(self.length_m),
             v_enu_mps: self.dir * v,
