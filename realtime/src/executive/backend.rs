@@ -17,16 +17,9 @@ use crate::reference::MAX_REFERENCE_POINTS;
 use planner::profile::Trapezoid;
 use planner::{Deadline, DistanceField, Vec3};
 
-/// Where a replan starts (world ENU).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StartState {
-    /// Position, m.
-    pub p_enu_m: Vec3,
-    /// Velocity, m/s.
-    pub v_enu_mps: Vec3,
-    /// Acceleration, m/s^2.
-    pub a_enu_mps2: Vec3,
-}
+/// Where a replan starts (world ENU): the planner's own type, so that the B-spline backend
+/// hands it over as it is (issue 14: one `StartState`).
+pub use planner::StartState;
 
 /// How a replan ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -251,12 +244,7 @@ impl PlanBackend for PlannerBackend {
         deadline: &mut D,
         out: &mut planner::Trajectory,
     ) -> PlanResult {
-        let s = planner::StartState {
-            p_enu_m: start.p_enu_m,
-            v_enu_mps: start.v_enu_mps,
-            a_enu_mps2: start.a_enu_mps2,
-        };
-        let outcome = self.planner.replan(&s, reference_enu_m, field, deadline);
+        let outcome = self.planner.replan(start, reference_enu_m, field, deadline);
         self.last_outcome = Some(outcome);
         match outcome {
             planner::PlanOutcome::Ok(_) => {
