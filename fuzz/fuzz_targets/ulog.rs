@@ -1,12 +1,12 @@
-//! ULog: hil's reader (`ulog_read::read_bytes`, strict and keep-partial) and the replay state
-//! stream built from what it read.
+//! ULog: the ULog reader (`realtime::ulog::read::read_bytes`, strict and keep-partial) and the
+//! replay state stream built from what it read.
 #![no_main]
 
-use hil::ulog_read::{read_bytes, state_stream, ReadOptions};
 use libfuzzer_sys::fuzz_target;
+use realtime::ulog::read::{read_bytes, state_stream, ReadOptions};
 
 fuzz_target!(|data: &[u8]| {
-    let _ = hil::ulog_read::parse_header(data);
+    let _ = realtime::ulog::read::parse_header(data);
     let strict = read_bytes(
         data,
         ReadOptions {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use divan::{black_box, Bencher};
 use hil::replay::{run_streams, KinodynamicPlanner, ReplayOptions};
-use hil::ulog_read::{read_bytes, state_stream, ReadOptions};
+use realtime::ulog::read::{read_bytes, state_stream, ReadOptions};
 
 fn main() {
     divan::main();

@@ -16,5 +16,4 @@ pub mod scenario;
 pub mod sensors;
 pub mod sim;
 pub mod uavflow;
-pub mod ulog_read;
 pub mod world;

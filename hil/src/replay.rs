@@ -1,7 +1,7 @@
 //! # replay — run the planner on a real PX4 flight log
 //!
 //! ## Overview
-//! [`run`] reads a PX4 ULog ([`crate::ulog_read`]), turns its `vehicle_local_position` and
+//! [`run`] reads a PX4 ULog ([`realtime::ulog::read`]), turns its `vehicle_local_position` and
 //! `vehicle_attitude` into an ENU state stream, and steps a simulated clock over the log's own
 //! timestamps at a fixed tick rate. Each tick takes the latest logged state at or before the tick;
 //! every `replan_every_ticks` ticks the planner replans from that state against a reference, and
@@ -47,7 +47,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 
-use crate::ulog_read::{self, LogEnd, ReadOptions, StateSample, UlogError};
+use realtime::ulog::read::{self as ulog_read, LogEnd, ReadOptions, StateSample, UlogError};
 
 /// The state a replan starts from (ENU).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,7 @@ mod replay_common;
 use std::path::Path;
 
 use hil::replay::{self, PlannerChoice, ReferenceFollower, ReplayError, ReplayOptions};
-use hil::ulog_read::{LocalPositionNed, UlogStreams};
+use realtime::ulog::read::{LocalPositionNed, UlogStreams};
 
 #[test]
 fn every_real_log_replays_to_the_end_twice_with_identical_outputs() {

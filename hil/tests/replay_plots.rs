@@ -5,7 +5,7 @@ mod replay_common;
 
 use hil::plot::{self, check_well_formed, Obstacle2d, Series};
 use hil::replay::{self, ReplayOptions};
-use hil::ulog_read::{read_file, state_stream, ReadOptions};
+use realtime::ulog::read::{read_file, state_stream, ReadOptions};
 
 #[test]
 fn line_plot_is_well_formed_and_holds_every_series_and_obstacle() {

@@ -6,8 +6,8 @@ mod replay_common;
 
 use std::path::Path;
 
-use hil::ulog_read::{read_bytes, read_file, state_stream, LogEnd, ReadOptions, UlogError};
 use px4_ulog::stream_parser::{read_file_with_simple_callback, Message, SimpleCallbackResult};
+use realtime::ulog::read::{read_bytes, read_file, state_stream, LogEnd, ReadOptions, UlogError};
 
 #[test]
 fn every_real_log_reads_completely_with_all_three_topics() {

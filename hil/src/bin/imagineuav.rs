@@ -442,7 +442,7 @@ fn cmd_replay(
 ) -> Result<()> {
     use hil::replay::{LogResult, LogStatus, ReplayError, ReplayOptions};
     let opts = ReplayOptions {
-        read: hil::ulog_read::ReadOptions {
+        read: realtime::ulog::read::ReadOptions {
             keep_partial: allow_truncated,
         },
         ..ReplayOptions::default()

@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 
 use super::{ReplayReport, ReplaySetpoint};
 use crate::plot;
-use crate::ulog_read::{state_stream, UlogStreams};
+use realtime::ulog::read::{state_stream, UlogStreams};
 
 impl ReplayReport {
     /// The setpoint rows of [`ReplayReport::outputs`] as (t_us, setpoint), in order. Lines that

@@ -5,6 +5,8 @@
 //! - [`format`]: the ULog wire format (header, flag bits, format/info/parameter/add-logged/data/
 //!   logging/dropout messages) and the topic definitions of the records.
 //! - [`writer::UlogWriter`]: writes a ULog file to any `io::Write`.
+//! - [`read`]: the reader (framing, formats, the PX4 topics the replay uses), on the same
+//!   format definition ([`format::MAGIC`], [`format::msg_type`]).
 //! - [`logger::FlightLogger`] / [`logger::LogSink`]: the logger thread and its producer handle.
 //!   Producers push into a bounded lock-free queue and never block (full: the record is dropped
 //!   and counted); the thread writes and flushes at least every `flush_interval`, so a `kill -9`
@@ -25,6 +27,7 @@
 
 pub mod format;
 pub mod logger;
+pub mod read;
 pub mod tick;
 pub mod writer;
 

@@ -8,8 +8,8 @@
 
 use super::UlogError;
 
-/// The 7 magic bytes at the start of every ULog file: "ULog", 0x01, 0x12, 0x35.
-pub const MAGIC: [u8; 7] = [0x55, 0x4c, 0x6f, 0x67, 0x01, 0x12, 0x35];
+/// The 7 magic bytes at the start of every ULog file (the writer's definition).
+pub use crate::ulog::format::MAGIC;
 /// Size of the file header: magic (7), version (1), start timestamp µs (8).
 pub const HEADER_LEN: usize = 16;
 /// Size of a message header: payload size (u16 LE) and type (u8).
