@@ -23,6 +23,9 @@ use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+// Boilerplate, on purpose: the same counting allocator as `realtime/tests/alloc_steady.rs` (a
+// `#[global_allocator]` belongs to one test binary, and this one needs `hil`'s simulated PX4,
+// which `realtime`'s tests cannot use); only the gate (marked threads, steady flag) differs.
 struct Counting;
 
 static ALLOCS: AtomicU64 = AtomicU64::new(0);

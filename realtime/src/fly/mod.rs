@@ -30,7 +30,7 @@ use crate::loop_core::{
     AnyExecutive, Heartbeat, LinkCore, LinkView, LoopCore, LoopOut, LoopWiring, OperatorRequests,
     StopAction,
 };
-use crate::mapping::map_channel;
+use crate::mapping::{map_channel, MapBuilder, MappingStats};
 use crate::mission::MissionParams;
 use crate::params;
 use crate::reference::{Reference, ReferenceFrame, ReferenceMailbox};
@@ -38,7 +38,7 @@ use crate::slot::LatestSlot;
 use crate::stack::StackError;
 use crate::stats::LatencyStats;
 use crate::status::StatusSnapshot;
-use crate::summary::{FlightSummary, StackStatus};
+use crate::summary::{FlightSummary, Outcome, StackStatus};
 use crate::ulog::logger::{FlightLogger, LogError, LoggerConfig};
 use firmware_io::Link;
 use planner::Vec3;
@@ -307,6 +307,144 @@ fn planner_thread(sh: Arc<Shared>, mut p: LoopParts) -> LoopResult {
     }
 }
 
+/// The threads that feed the loop: point clouds into the map, recorded references into the
+/// mailbox, instructions into the imagination worker (each only when there is one).
+struct Sources {
+    mapping: Option<JoinHandle<MappingStats>>,
+    inference: Option<JoinHandle<()>>,
+    imagination: Option<JoinHandle<u64>>,
+}
+
+fn spawn_sources(
+    sh: &Arc<Shared>,
+    point_clouds: Option<Box<dyn PointCloudSource>>,
+    mut map_builder: MapBuilder,
+    references: Option<Box<dyn ReferenceSource>>,
+    mailbox: &Arc<ReferenceMailbox>,
+    inference_beat: &Arc<AtomicU64>,
+    imagination: Option<(
+        imagine::Imagination,
+        crossbeam::channel::Receiver<(u64, String)>,
+    )>,
+) -> Result<Sources, FlyError> {
+    let mapping = match point_clouds {
+        Some(mut src) => {
+            let s = sh.clone();
+            Some(spawn(sh, "mapping", move || {
+                while let Some((points, origin)) = src.next_cloud(&s.stop) {
+                    map_builder.push_point_cloud(&points, &origin);
+                }
+                map_builder.stats()
+            })?)
+        }
+        None => None,
+    };
+    let inference = match references {
+        Some(mut src) => {
+            let s = sh.clone();
+            let beat = inference_beat.clone();
+            let mailbox = mailbox.clone();
+            Some(spawn(sh, "inference", move || {
+                crate::sched::make_background(19);
+                let mut seq = 0u64;
+                let frame = src.frame();
+                while let Some(points) = src.next_polyline(&s.stop) {
+                    let now = s.clock.now_ns();
+                    seq += 1;
+                    match Reference::new(&points, now, seq) {
+                        Ok(r) => mailbox.publish(r.in_frame(frame), now),
+                        Err(e) => tracing::warn!("reference refused: {e}"),
+                    }
+                    beat.store(now, Ordering::Release);
+                }
+            })?)
+        }
+        None => None,
+    };
+    let imagination = match imagination {
+        Some((im, rx)) => {
+            let s = sh.clone();
+            Some(spawn(sh, "imagination", move || {
+                let imagine::Imagination {
+                    handle,
+                    mut frames,
+                    period_ns,
+                    ..
+                } = im;
+                let n = imagine::run_requester(&s, &rx, &mut *frames, &handle, period_ns);
+                handle.shutdown();
+                n
+            })?)
+        }
+        None => None,
+    };
+    Ok(Sources {
+        mapping,
+        inference,
+        imagination,
+    })
+}
+
+impl Sources {
+    /// Joins them (after `stop`); the mapping thread's counters.
+    fn join(self) -> Result<MappingStats, FlyError> {
+        let map_stats = match self.mapping {
+            Some(h) => h
+                .join()
+                .map_err(|_| FlyError::Thread("mapping", "panicked".into()))?,
+            None => Default::default(),
+        };
+        if let Some(h) = self.inference {
+            // a source blocked inside a long inference run is left to finish on its own
+            if h.is_finished() {
+                h.join()
+                    .map_err(|_| FlyError::Thread("inference", "panicked".into()))?;
+            }
+        }
+        if let Some(h) = self.imagination {
+            let n = h
+                .join()
+                .map_err(|_| FlyError::Thread("imagination", "panicked".into()))?;
+            tracing::info!("imagination requests submitted: {n}");
+        }
+        Ok(map_stats)
+    }
+}
+
+/// The flight summary from the loop's and the link's final state.
+fn summarise(
+    clock: &MonotonicClock,
+    core: LoopCore,
+    link_core: &LinkCore,
+    map_stats: MappingStats,
+    outcome: Outcome,
+) -> FlightSummary {
+    let totals = link_core.totals();
+    let e = core.exec();
+    let status = StackStatus {
+        now_ns: clock.now_ns(),
+        phase: e.phase(),
+        offboard: totals.offboard,
+        failsafe: e.failsafe_mode(),
+        counters: e.counters(),
+        setpoints_sent: totals.setpoints_sent,
+        commands_sent: totals.commands_sent,
+        link: totals.link,
+        mapping: map_stats,
+        vehicle: core.last_view().snapshot,
+        last_setpoint: core.last_setpoint(),
+        last_replan: core.last_replan(),
+    };
+    let mut latency: LatencyStats = core.into_latency();
+    latency.merge(link_core.round_trips());
+    FlightSummary {
+        status,
+        latency,
+        log_error: None,
+        outcome: Some(outcome),
+    }
+}
+
 /// Flies `cfg`: starts the threads (see the module doc), supervises the run until it ends (see
 /// "How a run ends"), stops everything and writes the latency histograms to the flight log.
 /// The summary's `outcome` says how it ended.
@@ -332,8 +470,7 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     }
     let url = link_cfg.url.clone();
     let link = Link::open(link_cfg).map_err(StackError::from)?;
-    let (mut map_builder, map_view) =
-        map_channel(params::map_config(cfg)).map_err(StackError::from)?;
+    let (map_builder, map_view) = map_channel(params::map_config(cfg)).map_err(StackError::from)?;
     let exec = AnyExecutive::build(
         cfg,
         opts.no_planner,
@@ -438,56 +575,15 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
         }
         link_thread(&s, link_core)
     })?;
-    let mapping = match opts.point_clouds {
-        Some(mut src) => {
-            let s = sh.clone();
-            Some(spawn(&sh, "mapping", move || {
-                while let Some((points, origin)) = src.next_cloud(&s.stop) {
-                    map_builder.push_point_cloud(&points, &origin);
-                }
-                map_builder.stats()
-            })?)
-        }
-        None => None,
-    };
-    let inference = match references {
-        Some(mut src) => {
-            let s = sh.clone();
-            let beat = inference_beat.clone();
-            Some(spawn(&sh, "inference", move || {
-                crate::sched::make_background(19);
-                let mut seq = 0u64;
-                let frame = src.frame();
-                while let Some(points) = src.next_polyline(&s.stop) {
-                    let now = s.clock.now_ns();
-                    seq += 1;
-                    match Reference::new(&points, now, seq) {
-                        Ok(r) => mailbox.publish(r.in_frame(frame), now),
-                        Err(e) => tracing::warn!("reference refused: {e}"),
-                    }
-                    beat.store(now, Ordering::Release);
-                }
-            })?)
-        }
-        None => None,
-    };
-    let imagination = match (opts.imagination, instruct_rx) {
-        (Some(im), Some(rx)) => {
-            let s = sh.clone();
-            Some(spawn(&sh, "imagination", move || {
-                let imagine::Imagination {
-                    handle,
-                    mut frames,
-                    period_ns,
-                    ..
-                } = im;
-                let n = imagine::run_requester(&s, &rx, &mut *frames, &handle, period_ns);
-                handle.shutdown();
-                n
-            })?)
-        }
-        _ => None,
-    };
+    let sources = spawn_sources(
+        &sh,
+        opts.point_clouds,
+        map_builder,
+        references,
+        &mailbox,
+        &inference_beat,
+        opts.imagination.zip(instruct_rx),
+    )?;
     let sup = supervise::Supervisor {
         sh: &sh,
         operator: &operator,
@@ -509,53 +605,11 @@ pub fn run(cfg: &Config, opts: FlyOptions) -> Result<FlightSummary, FlyError> {
     let link_core = link_h
         .join()
         .map_err(|_| FlyError::Thread("link", "panicked".into()))?;
-    let map_stats = match mapping {
-        Some(h) => h
-            .join()
-            .map_err(|_| FlyError::Thread("mapping", "panicked".into()))?,
-        None => Default::default(),
-    };
-    if let Some(h) = inference {
-        // a source blocked inside a long inference run is left to finish on its own
-        if h.is_finished() {
-            h.join()
-                .map_err(|_| FlyError::Thread("inference", "panicked".into()))?;
-        }
-    }
-    if let Some(h) = imagination {
-        let n = h
-            .join()
-            .map_err(|_| FlyError::Thread("imagination", "panicked".into()))?;
-        tracing::info!("imagination requests submitted: {n}");
-    }
+    let map_stats = sources.join()?;
     if let Some(c) = control {
         c.shutdown();
     }
-    let core = loop_res.core;
-    let totals = link_core.totals();
-    let e = core.exec();
-    let status = StackStatus {
-        now_ns: clock.now_ns(),
-        phase: e.phase(),
-        offboard: totals.offboard,
-        failsafe: e.failsafe_mode(),
-        counters: e.counters(),
-        setpoints_sent: totals.setpoints_sent,
-        commands_sent: totals.commands_sent,
-        link: totals.link,
-        mapping: map_stats,
-        vehicle: core.last_view().snapshot,
-        last_setpoint: core.last_setpoint(),
-        last_replan: core.last_replan(),
-    };
-    let mut latency: LatencyStats = core.into_latency();
-    latency.merge(link_core.round_trips());
-    let mut summary = FlightSummary {
-        status,
-        latency,
-        log_error: None,
-        outcome: Some(outcome),
-    };
+    let mut summary = summarise(&clock, loop_res.core, &link_core, map_stats, outcome);
     // The caller prints the summary (once); the scheduling warnings belong to this run.
     for w in &loop_res.sched_warnings {
         println!("warning: {w}");
