@@ -688,10 +688,9 @@ fn run(cli: Cli) -> Result<u8> {
             let mut total = results.len();
             // the process-level cases: this very binary as `fly`, against the simulated PX4
             let exe = std::env::current_exe().context("the path of this imagineuav")?;
-            let fly: Vec<_> = hil::faults::fly_process::FlyCase::ALL
-                .iter()
-                .map(|&c| hil::faults::fly_process::run_fly_case(&exe, c))
-                .collect();
+            // two at a time: each case mostly waits on wall-clock events (boot, take-off,
+            // timeouts), on its own ports and folder
+            let fly = hil::faults::fly_process::run_fly_cases(&exe, 2);
             print!("{}", hil::faults::fly_case_table(&fly));
             failed += fly.iter().filter(|r| !r.passed).count();
             total += fly.len();

@@ -84,6 +84,33 @@ impl FlyCase {
     }
 }
 
+/// Runs every case ([`FlyCase::ALL`]) with `bin`, `parallel` at a time (each on its own ports
+/// and folder); results in the order of [`FlyCase::ALL`].
+pub fn run_fly_cases(bin: &Path, parallel: usize) -> Vec<FlyCaseResult> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::with_capacity(FlyCase::ALL.len()));
+    std::thread::scope(|sc| {
+        for _ in 0..parallel.max(1) {
+            sc.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(&case) = FlyCase::ALL.get(i) else {
+                    break;
+                };
+                let r = run_fly_case(bin, case);
+                results
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .push((i, r));
+            });
+        }
+    });
+    let mut v = results
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    v.sort_by_key(|(i, _)| *i);
+    v.into_iter().map(|(_, r)| r).collect()
+}
+
 /// What a case saw.
 #[derive(Debug, Clone)]
 pub struct FlyCaseResult {
