@@ -48,10 +48,11 @@ enum Command {
     /// where the vehicle is (`[failsafe] on_signal`, or `hold`) and keeps streaming until it has
     /// landed and disarmed; a second one exits at once. See docs/px4.md.
     ///
-    /// Exit status: 0 mission completed and landed; 1 runtime error; 2 usage or config error;
-    /// 3 autopilot never found within --wait-autopilot-s; 4 autopilot lost in flight; 5 mission
-    /// aborted by a failsafe (PX4 or the pilot left OFFBOARD); 6 stopped by a signal after a safe
-    /// stop; 7 stopped at once by a second signal; 8 --max-duration-s reached.
+    /// Exit status: 0 mission completed and landed; 1 runtime error; 2 usage or config error
+    /// (also: nothing to fly, no --scenario with inference off); 3 autopilot never found within
+    /// --wait-autopilot-s; 4 autopilot lost in flight; 5 mission aborted (PX4 or the pilot left
+    /// OFFBOARD, or PX4 refused the handshake); 6 stopped by a signal after a safe stop; 7
+    /// stopped at once by a second signal; 8 --max-duration-s reached.
     Fly(FlyArgs),
     /// Check a deployment file as `fly` would: the schema (every key's type, unit and range;
     /// TOML errors with line and column), then every start-up check (link URL and ports, the
