@@ -29,6 +29,7 @@
 //! (`Follow`, `HoverAtEnd`); the take-off and landing lines are flown through them.
 
 pub mod backend;
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod motion;
 mod phases;
