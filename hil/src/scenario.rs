@@ -73,7 +73,11 @@ impl Category {
     }
 }
 
-/// An obstacle primitive.
+/// An obstacle primitive, as the scenario file spells it.
+///
+/// Boilerplate, on purpose: the same fields as the planner's `Primitive` (`planner::map`), which
+/// the pure planner keeps free of serde; this is the file format's side of that boundary,
+/// converted in one place (`hil/src/world.rs`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ObstacleSpec {
